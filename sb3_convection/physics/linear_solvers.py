@@ -1,0 +1,97 @@
+"""Direct solvers for the pressure Poisson equation and the implicit y-diffusion.
+
+Both act on whole batches with precomputed factors and no Python loop over rows or wavenumbers:
+
+* the y second-difference matrices are symmetric, so ``M = Q diag(lambda) Q^T`` once (dense ``eigh`` is
+  exact and cheap at these sizes). ``(I - a M)^{-1} r = Q ((Q^T r) / (1 - a lambda))`` then costs two small
+  matrix products for any step size ``a`` per environment, which adaptive, per-environment time steps need;
+* the pressure equation is diagonal in x after an FFT (the periodic 3-point Laplacian has eigenvalues
+  ``-4 sin^2(pi k / nx) / dx^2``), and per wavenumber ``k`` the y part uses the same eigenvectors:
+  ``psi_k = Q ((Q^T r_k) / (lambda + lambda_k))``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+Tensor = torch.Tensor
+
+
+def cell_centred_second_difference(n: int, dy: float, bottom_sign: float, top_sign: float) -> Tensor:
+    """y second difference of a cell-centred field whose ghost cells are ``sign * s_wall_cell + offset``.
+
+    The offsets (wall values) are affine and handled by the caller; ``sign = -1`` is Dirichlet and ``+1``
+    Neumann.
+    """
+    matrix = torch.zeros(n, n, dtype=torch.float64)
+    index = torch.arange(n)
+    matrix[index, index] = -2.0
+    matrix[index[:-1], index[1:]] = 1.0
+    matrix[index[1:], index[:-1]] = 1.0
+    matrix[0, 0] += bottom_sign
+    matrix[-1, -1] += top_sign
+    return matrix / dy**2
+
+
+def face_second_difference(n: int, dy: float) -> Tensor:
+    """y second difference at the ``n`` interior faces between two walls with homogeneous Dirichlet values."""
+    return cell_centred_second_difference(n, dy, 0.0, 0.0)
+
+
+class ImplicitYDiffusion:
+    """Solves ``(I - a M) x = r`` along dimension -2 for symmetric ``M`` and any per-environment ``a``.
+
+    :param matrices: ``(n, n)`` or a stack ``(S, n, n)`` (one per scalar; the stack dimension then matches
+        dimension -3 of the right-hand side).
+    :param dtype: floating type of the factors.
+    :param device: where the factors live.
+    """
+
+    def __init__(self, matrices: Tensor, dtype: torch.dtype, device: torch.device | str) -> None:
+        eigenvalues, eigenvectors = torch.linalg.eigh(matrices.to(torch.float64))
+        self.eigenvalues = eigenvalues.unsqueeze(-1).to(dtype=dtype, device=device)  # (..., n, 1)
+        self.eigenvectors = eigenvectors.to(dtype=dtype, device=device).contiguous()
+        self.eigenvectors_t = eigenvectors.transpose(-1, -2).to(dtype=dtype, device=device).contiguous()
+
+    def solve(self, rhs: Tensor, a: Tensor) -> Tensor:
+        """:param rhs: ``(..., n, nx)``. :param a: broadcastable to ``(..., 1, 1)``. :return: the solution."""
+        modal = torch.matmul(self.eigenvectors_t, rhs)
+        return torch.matmul(self.eigenvectors, modal / (1.0 - a * self.eigenvalues))
+
+
+class PoissonSolver:
+    """Solves ``lap psi = r`` at the cell centres: periodic in x, homogeneous Neumann at both walls.
+
+    The solution has zero mean (the compatible right-hand side of a projection has zero mean).
+
+    :param nx: cells in x.
+    :param ny: cells in y.
+    :param dx: x spacing.
+    :param dy: y spacing.
+    :param dtype: floating type.
+    :param device: where the factors live.
+    """
+
+    def __init__(self, nx: int, ny: int, dx: float, dy: float, dtype: torch.dtype, device: torch.device | str) -> None:
+        self.nx = nx
+        eigenvalues, eigenvectors = torch.linalg.eigh(cell_centred_second_difference(ny, dy, 1.0, 1.0))
+        wavenumbers = torch.arange(nx // 2 + 1, dtype=torch.float64)
+        x_eigenvalues = -4.0 * torch.sin(math.pi * wavenumbers / nx) ** 2 / dx**2
+        denominator = eigenvalues[:, None] + x_eigenvalues[None, :]
+        # the constant mode (k = 0 and the null vector of the Neumann matrix) is the free constant of psi
+        null_mode = denominator.abs() < 1e-8 / min(dx, dy) ** 2
+        inverse = torch.where(null_mode, torch.zeros_like(denominator), 1.0 / denominator)
+        self.inverse = inverse.unsqueeze(-1).to(dtype=dtype, device=device)  # (ny, nkx, 1) over (re, im)
+        self.eigenvectors = eigenvectors.to(dtype=dtype, device=device).contiguous()
+        self.eigenvectors_t = eigenvectors.T.to(dtype=dtype, device=device).contiguous()
+
+    def solve(self, rhs: Tensor) -> Tensor:
+        """:param rhs: ``(..., ny, nx)``. :return: ``psi`` of the same shape."""
+        spectrum = torch.view_as_real(torch.fft.rfft(rhs, dim=-1))  # (..., ny, nkx, 2)
+        shape = spectrum.shape
+        flat = spectrum.reshape(*shape[:-2], shape[-2] * 2)
+        modal = torch.matmul(self.eigenvectors_t, flat).reshape(shape) * self.inverse
+        solved = torch.matmul(self.eigenvectors, modal.reshape(*shape[:-2], shape[-2] * 2)).reshape(shape)
+        return torch.fft.irfft(torch.view_as_complex(solved.contiguous()), n=self.nx, dim=-1)

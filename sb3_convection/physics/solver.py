@@ -1,0 +1,372 @@
+r"""Batched Boussinesq solver on a staggered grid (paper, section 2).
+
+Equations, in free-fall units on the half-height (see :mod:`sb3_convection.physics.config`)::
+
+    div u = 0
+    du/dt + (u . grad) u = -grad p + nu lap u + sum_s b_s s e_y       nu = sqrt(Pr/Ra), b_T = 1
+    ds/dt + (u . grad) s = kappa_s lap s                               kappa_T = 1/sqrt(Ra Pr)
+
+on ``x in [0, Lx)`` (periodic) and ``y in [-Ly/2, Ly/2]`` with no-slip walls, ``T = T_H + dT(x)`` at the
+bottom (set per environment with :meth:`BoussinesqSolver.set_bottom_temperature`) and ``T = T_C`` at
+the top. The uniform part of the buoyancy is absorbed in the pressure.
+
+One step of size ``dt`` (incremental pressure correction, Van Kan 1986), with ``E`` the explicit terms
+(advection, buoyancy and the x-diffusion; also the y-diffusion for the ``"paper"`` scheme) and ``D_y`` the
+y-diffusion::
+
+    u* - u^n   = dt [ AB2(E) - grad p^n ] + dt/2 nu D_y (u* + u^n)       ("ab2cn"; no D_y term for "paper")
+    lap psi    = div u*
+    u^{n+1}    = u* - grad psi,      p^{n+1} = p^n + psi / dt
+    s^{n+1}    = s^n + dt AB2(E_s) + dt/2 kappa_s D_y (s^{n+1} + s^n)
+
+``AB2(E) = (1 + r/2) E^n - r/2 E^{n-1}`` with ``r = dt_n / dt_{n-1}`` (forward Euler on the first step).
+A steady state of the discrete equations is independent of ``dt`` (the pressure correction vanishes).
+
+Every environment of the batch takes its own step size from its own state, so the batch members are
+independent simulations that only share the tensor operations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from sb3_convection.physics.config import RBCConfig, SchemeConfig
+from sb3_convection.physics.linear_solvers import (
+    ImplicitYDiffusion,
+    PoissonSolver,
+    cell_centred_second_difference,
+    face_second_difference,
+)
+from sb3_convection.physics.operators import (
+    advect_scalar,
+    advect_u,
+    advect_v,
+    d2x,
+    d2x_v,
+    d2y,
+    d2y_v,
+    divergence,
+    gradient_x,
+    gradient_y,
+    pad_scalar,
+    pad_u,
+    pad_x,
+    to_v_faces,
+)
+from sb3_convection.physics.state import FlowState, SimulationDiverged
+
+Tensor = torch.Tensor
+
+
+def _wall_sign(kind: str) -> float:
+    return -1.0 if kind == "dirichlet" else 1.0
+
+
+class BoussinesqSolver:
+    """``B`` independent Boussinesq simulations advanced together.
+
+    :param config: physical parameters and grid (``RBCConfig`` or a config with more scalars).
+    :param batch_size: number of environments ``B``.
+    :param scheme: a :class:`SchemeConfig` or the name of a preset (``"ab2cn"``, ``"paper"``).
+    :param device: torch device of the state.
+    :param dtype: ``torch.float32`` or ``torch.float64``.
+    :param compile: compile the step with ``torch.compile`` (falls back to eager, with a warning, where
+        compilation fails).
+    :param state: initial state; by default the conduction state.
+    """
+
+    def __init__(
+        self,
+        config: RBCConfig,
+        batch_size: int = 1,
+        scheme: SchemeConfig | str = "ab2cn",
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+        compile: bool = False,
+        state: FlowState | None = None,
+    ) -> None:
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.config = config
+        self.scheme = SchemeConfig.preset(scheme) if isinstance(scheme, str) else scheme
+        self.batch_size = batch_size
+        self.device = torch.device(device)
+        self.dtype = dtype
+        specs = config.scalars
+        if specs[0].bottom.kind != "dirichlet":
+            raise ValueError("the first scalar is the actuated temperature and needs a Dirichlet bottom wall")
+        factory = {"dtype": dtype, "device": self.device}
+        self._diffusivity = torch.tensor([s.diffusivity for s in specs], **factory).view(-1, 1, 1)
+        self._buoyancy = torch.tensor([s.buoyancy for s in specs], **factory).view(-1, 1, 1)
+        self._bottom_sign = torch.tensor([_wall_sign(s.bottom.kind) for s in specs], **factory).view(-1, 1, 1)
+        self._top_sign = torch.tensor([_wall_sign(s.top.kind) for s in specs], **factory).view(-1, 1, 1)
+        ny, dy = config.ny, config.dy
+        velocity_matrix = cell_centred_second_difference(ny, dy, -1.0, -1.0)
+        scalar_matrices = torch.stack(
+            [cell_centred_second_difference(ny, dy, _wall_sign(s.bottom.kind), _wall_sign(s.top.kind)) for s in specs]
+        )
+        self._implicit_u = ImplicitYDiffusion(velocity_matrix, dtype, self.device)
+        self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
+        self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
+        self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
+        self._step_function: Callable[..., tuple[Tensor, ...]] = self._step
+        self.compiled = False
+        if compile:
+            self._step_function = torch.compile(self._step, dynamic=False)
+            self.compiled = True
+        self.reset(state)
+
+    # ----------------------------------------------------------------------------------------------
+    # state handling
+    def reset(self, state: FlowState | None = None) -> None:
+        """Start from ``state`` (a one-environment state is broadcast to the batch), or from conduction."""
+        if state is None:
+            from sb3_convection.physics.initial_conditions import conduction_state
+
+            state = conduction_state(self.config, 1)
+        if state.batch_size == 1 and self.batch_size > 1:
+            state = state.repeat(self.batch_size)
+        if state.batch_size != self.batch_size:
+            raise ValueError(f"state has {state.batch_size} environments, the solver {self.batch_size}")
+        state.check_shapes(self.config)
+        self.state = state.to(device=self.device, dtype=self.dtype)
+
+    def reset_envs(self, env_indices: list[int] | Tensor, state: FlowState) -> None:
+        """Replace the environments ``env_indices`` by ``state`` (one environment, or one per index)."""
+        index = torch.as_tensor(env_indices, dtype=torch.long, device=self.device)
+        if state.batch_size == 1:
+            state = state.repeat(len(index))
+        if state.batch_size != len(index):
+            raise ValueError(f"{len(index)} environments to reset but the state holds {state.batch_size}")
+        state.check_shapes(self.config)
+        new = state.to(device=self.device, dtype=self.dtype)
+        current = self.state
+        if new.previous_dt is None or current.previous_dt is None:
+            current = FlowState(
+                current.u, current.v, current.scalars, current.pressure, current.bottom_temperature, current.time
+            )
+            new = FlowState(new.u, new.v, new.scalars, new.pressure, new.bottom_temperature, new.time)
+
+        def replace(name: str, tensor: Tensor | None) -> Tensor | None:
+            if tensor is None:
+                return None
+            tensor = tensor.clone()
+            tensor[index] = getattr(new, name)
+            return tensor
+
+        self.state = FlowState(**{name: replace(name, t) for name, t in current._tensor_fields().items()})
+
+    def set_bottom_temperature(self, profile: Tensor | np.ndarray) -> None:
+        """Set the bottom-wall temperature ``T_H + dT(x)`` of every environment, shape ``(B, nx)``.
+
+        It is held until the next call (the actuation is piecewise constant in time).
+        """
+        profile = torch.as_tensor(profile)
+        expected = (self.batch_size, self.config.nx)
+        if tuple(profile.shape) != expected:
+            raise ValueError(f"bottom temperature must have shape {expected}, got {tuple(profile.shape)}")
+        if not torch.isfinite(profile).all():
+            raise ValueError("bottom temperature contains NaN or infinite values")
+        self.state.bottom_temperature = profile.to(device=self.device, dtype=self.dtype).clone()
+
+    # ----------------------------------------------------------------------------------------------
+    # time stepping
+    def _ghost_offsets(self) -> tuple[Tensor, Tensor]:
+        """Ghost-cell offsets ``(B, S, 1, nx)`` and ``(1, S, 1, 1)`` of the bottom and top walls."""
+        specs, dy = self.config.scalars, self.config.dy
+        factory = {"dtype": self.dtype, "device": self.device}
+
+        def offset(kind: str, value: float, gradient_sign: float) -> float:
+            return 2.0 * value if kind == "dirichlet" else gradient_sign * value * dy
+
+        bottom = torch.tensor([offset(s.bottom.kind, s.bottom.value, -1.0) for s in specs], **factory)
+        bottom = bottom.view(1, -1, 1, 1).repeat(self.batch_size, 1, 1, self.config.nx)
+        bottom[:, 0, 0] = 2.0 * self.state.bottom_temperature
+        top = torch.tensor([offset(s.top.kind, s.top.value, 1.0) for s in specs], **factory).view(1, -1, 1, 1)
+        return bottom, top
+
+    def _step(
+        self,
+        u: Tensor,
+        v: Tensor,
+        s: Tensor,
+        p: Tensor,
+        explicit_u: Tensor,
+        explicit_v: Tensor,
+        explicit_s: Tensor,
+        dt: Tensor,
+        ratio: Tensor,
+        bottom_offset: Tensor,
+        top_offset: Tensor,
+    ) -> tuple[Tensor, ...]:
+        """One step of every environment; ``dt`` and the AB2 ``ratio`` are ``(B,)``; pure function."""
+        cfg = self.config
+        dx, dy, nu = cfg.dx, cfg.dy, cfg.viscosity
+        implicit = self.scheme.implicit_y_diffusion
+        dt3, dt4 = dt.view(-1, 1, 1), dt.view(-1, 1, 1, 1)
+        r3, r4 = ratio.view(-1, 1, 1), ratio.view(-1, 1, 1, 1)
+        u_pad, v_pad = pad_u(u), pad_x(v)
+        # Crank-Nicolson needs the wall values of both time levels on its right-hand side; the walls are
+        # held during an advance, so doubling the ghost offsets adds them twice. Only D_y reads the ghost
+        # rows of s (the wall-normal velocity is zero), so the explicit terms are unaffected.
+        wall_factor = 2.0 if implicit else 1.0
+        s_pad = pad_scalar(s, self._bottom_sign, wall_factor * bottom_offset, self._top_sign, wall_factor * top_offset)
+
+        new_u = -advect_u(u_pad, v_pad, dx, dy) + nu * d2x(u_pad, dx)
+        new_v = -advect_v(u_pad, v_pad, dx, dy) + nu * d2x_v(v_pad, dx) + to_v_faces((self._buoyancy * s).sum(-3))
+        new_s = -advect_scalar(u_pad, v_pad, s_pad, dx, dy) + self._diffusivity * d2x(s_pad, dx)
+        if not implicit:
+            new_u = new_u + nu * d2y(u_pad, dy)
+            new_v = new_v + nu * d2y_v(v, dy)
+            new_s = new_s + self._diffusivity * d2y(s_pad, dy)
+
+        u_star = u + dt3 * ((1 + 0.5 * r3) * new_u - 0.5 * r3 * explicit_u - gradient_x(p, dx))
+        v_star = v[:, 1:-1] + dt3 * ((1 + 0.5 * r3) * new_v - 0.5 * r3 * explicit_v - gradient_y(p, dy))
+        s_next = s + dt4 * ((1 + 0.5 * r4) * new_s - 0.5 * r4 * explicit_s)
+        if implicit:
+            a_velocity = 0.5 * nu * dt3
+            u_star = self._implicit_u.solve(u_star + a_velocity * d2y(u_pad, dy), a_velocity)
+            v_star = self._implicit_v.solve(v_star + a_velocity * d2y_v(v, dy), a_velocity)
+            a_scalar = 0.5 * self._diffusivity * dt4
+            s_next = self._implicit_scalars.solve(s_next + a_scalar * d2y(s_pad, dy), a_scalar)
+
+        wall = torch.zeros_like(u[:, :1])
+        v_star = torch.cat((wall, v_star, wall), dim=-2)
+        psi = self._poisson.solve(divergence(u_star, v_star, dx, dy))
+        u_next = u_star - gradient_x(psi, dx)
+        v_next = v_star - torch.cat((wall, gradient_y(psi, dy), wall), dim=-2)
+        p_next = p + psi / dt3
+        speed = torch.stack((u_next.abs().amax(dim=(-2, -1)), v_next.abs().amax(dim=(-2, -1))), dim=-1)
+        return u_next, v_next, s_next, p_next, new_u, new_v, new_s, speed
+
+    def max_velocity(self) -> Tensor:
+        """``(B, 2)``: max ``|u|`` and max ``|v|`` of each environment."""
+        return torch.stack(
+            (self.state.u.abs().amax(dim=(-2, -1)), self.state.v.abs().amax(dim=(-2, -1))), dim=-1
+        )
+
+    def step_limit(self, max_velocity: Tensor) -> Tensor:
+        """Largest stable step ``(B,)`` (float64) for the given ``(B, 2)`` max velocities."""
+        cfg, scheme = self.config, self.scheme
+        max_velocity = max_velocity.to(torch.float64)
+        if scheme.fixed_dt is not None:
+            return torch.full((self.batch_size,), scheme.fixed_dt, dtype=torch.float64, device=self.device)
+        rate = max_velocity[:, 0] / cfg.dx + max_velocity[:, 1] / cfg.dy
+        dt_cfl = scheme.cfl / rate.clamp_min(1e-30)
+        largest_diffusivity = max(cfg.viscosity, *(s.diffusivity for s in cfg.scalars))
+        explicit_stiffness = 1 / cfg.dx**2 if scheme.implicit_y_diffusion else 1 / cfg.dx**2 + 1 / cfg.dy**2
+        dt_fourier = scheme.fourier / (largest_diffusivity * explicit_stiffness)
+        return dt_cfl.clamp(max=min(dt_fourier, scheme.dt_max))
+
+    def courant_number(self, dt: Tensor, max_velocity: Tensor) -> Tensor:
+        return dt * (max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy)
+
+    def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
+        indices = torch.nonzero(bad).flatten().tolist()
+        times = (self.state.time + elapsed)[indices].tolist()
+        return SimulationDiverged(indices, times, reason)
+
+    def advance(self, duration: float) -> int:
+        """Integrate every environment by ``duration`` time units with adaptive steps.
+
+        On divergence the state is left as it was before the call and :class:`SimulationDiverged` names
+        the environments, their times and the cause.
+
+        :return: the number of steps taken (the largest over the batch).
+        """
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be positive and finite, got {duration}")
+        scheme = self.scheme
+        start = self.state
+        state = start
+        bottom_offset, top_offset = self._ghost_offsets()
+        remaining = torch.full((self.batch_size,), float(duration), dtype=torch.float64, device=self.device)
+        elapsed = torch.zeros_like(remaining)
+        max_velocity = self.max_velocity()
+        zeros = (torch.zeros_like(state.u), torch.zeros_like(state.v[:, 1:-1]), torch.zeros_like(state.scalars))
+        steps = 0
+        while True:
+            active = remaining > 1e-9 * duration
+            if not bool(active.any()):
+                break
+            # one host synchronisation per step for all the checks
+            limit = self.step_limit(max_velocity)
+            n_steps = torch.ceil(remaining / limit - 1e-9).clamp_min(1)
+            dt = torch.where(active, remaining / n_steps, torch.ones_like(remaining))
+            unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
+            collapsed = limit < scheme.dt_min
+            too_fast = self.courant_number(dt, max_velocity) > scheme.cfl_limit
+            bad = active & (unstable | collapsed | too_fast)
+            if bool(bad.any()):
+                self.state = start
+                reason = (
+                    "non-finite or excessive velocity"
+                    if bool((bad & unstable).any())
+                    else ("time step collapsed" if bool((bad & collapsed).any()) else "Courant number beyond limit")
+                )
+                raise self._diverged(bad, reason, elapsed)
+            if state.previous_dt is None:
+                ratio = torch.zeros_like(dt)
+                history = zeros
+            else:
+                ratio = dt / state.previous_dt
+                history = (state.explicit_u, state.explicit_v, state.explicit_scalars)
+            out = self._step_function(
+                state.u,
+                state.v,
+                state.scalars,
+                state.pressure,
+                *history,
+                dt.to(self.dtype),
+                ratio.to(self.dtype),
+                bottom_offset,
+                top_offset,
+            )
+            new = FlowState(
+                u=out[0],
+                v=out[1],
+                scalars=out[2],
+                pressure=out[3],
+                bottom_temperature=state.bottom_temperature,
+                time=state.time,
+                explicit_u=out[4],
+                explicit_v=out[5],
+                explicit_scalars=out[6],
+                previous_dt=dt,
+            )
+            speed = out[7]
+            if not bool(active.all()):
+                # environments that already reached the end keep their state (never the first step)
+                new = _where_active(active, new, state)
+                speed = torch.where(active[:, None], speed, max_velocity)
+            state = new
+            max_velocity = speed
+            step = torch.where(active, dt, torch.zeros_like(dt))
+            remaining = remaining - step
+            elapsed = elapsed + step
+            steps += 1
+        if not bool(torch.isfinite(state.scalars).all()):
+            bad = ~torch.isfinite(state.scalars).flatten(1).all(-1)
+            self.state = start
+            raise self._diverged(bad, "non-finite scalar field", elapsed)
+        state.time = state.time + duration
+        self.state = state
+        return steps
+
+
+def _where_active(active: Tensor, new: FlowState, old: FlowState) -> FlowState:
+    """``new`` for the environments where ``active`` is true, ``old`` elsewhere."""
+
+    def choose(name: str, a: Tensor | None) -> Tensor | None:
+        b = getattr(old, name)
+        if a is None or b is None:
+            return a
+        return torch.where(active.view(-1, *([1] * (a.dim() - 1))), a, b)
+
+    return FlowState(**{name: choose(name, t) for name, t in new._tensor_fields().items()})
