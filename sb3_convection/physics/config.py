@@ -151,7 +151,9 @@ class SchemeConfig:
 
     :param name: ``"ab2cn"``: Adams-Bashforth 2 for advection, buoyancy and x-diffusion, Crank-Nicolson for the
         stiff y-diffusion (the fast default). ``"paper"``: Adams-Bashforth 2 for everything, as in the paper.
-    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)``.
+    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)``. AB2/CN is stable to about 1.4 on the
+        uncontrolled 4-roll flow; 0.8 keeps a margin and changes the transient Nu by less than 1e-4
+        against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``).
     :param fourier: limit of the explicit Fourier number (``dt kappa (1/dx^2 + 1/dy^2)`` for ``"paper"``,
         ``dt kappa / dx^2`` for ``"ab2cn"``, with the largest diffusivity). AB2 is stable below 0.25.
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
@@ -163,12 +165,12 @@ class SchemeConfig:
     """
 
     name: SchemeName = "ab2cn"
-    cfl: float = 0.35
+    cfl: float = 0.8
     fourier: float = 0.2
-    dt_max: float = 0.02
+    dt_max: float = 0.05
     fixed_dt: float | None = None
     dt_min: float = 1e-6
-    cfl_limit: float = 1.0
+    cfl_limit: float = 1.5
     velocity_limit: float = 100.0
 
     def __post_init__(self) -> None:
@@ -188,7 +190,7 @@ class SchemeConfig:
         """The named scheme with its default limits (``"paper"``: CFL 0.1 and Fo 0.25 as in section 2.2)."""
         presets: dict[str, dict[str, Any]] = {
             "ab2cn": {},
-            "paper": {"cfl": 0.1, "fourier": 0.25, "dt_max": math.inf},
+            "paper": {"cfl": 0.1, "fourier": 0.25, "dt_max": math.inf, "cfl_limit": 1.0},
         }
         if name not in presets:
             raise ValueError(f"unknown time scheme {name!r}: expected one of {sorted(presets)}")
