@@ -51,11 +51,11 @@ def _growth_of_kinetic_energy(ra_full_depth: float) -> float:
 
 
 def test_small_perturbation_decays_below_onset():
-    assert _growth_of_kinetic_energy(1500.0) < 0.9  # rigid-rigid onset is at 1707.76
+    assert _growth_of_kinetic_energy(1500.0) < 0.5  # rigid-rigid onset is at 1707.76
 
 
 def test_small_perturbation_grows_above_onset():
-    assert _growth_of_kinetic_energy(3000.0) > 1.5
+    assert _growth_of_kinetic_energy(3000.0) > 10.0
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)

@@ -1,0 +1,69 @@
+"""Each diagnostic pinned on a case with a known answer."""
+
+import math
+
+import pytest
+import torch
+
+from sb3_convection.physics.baseline import load_baseline
+from sb3_convection.physics.config import RBCConfig
+from sb3_convection.physics.diagnostics import (
+    kinetic_energy,
+    local_nusselt,
+    nusselt,
+    roll_count,
+    segment_weights,
+    wall_nusselt_profiles,
+)
+from sb3_convection.physics.initial_conditions import conduction_state
+
+
+def test_segment_weights_are_exact_overlaps():
+    weights = segment_weights(96, 10)
+    torch.testing.assert_close(weights.sum(-1), torch.ones(10, dtype=torch.float64))
+    # 9.6 columns a segment: the first segment holds columns 0-8 whole and 60 % of column 9
+    assert weights[0, :9].tolist() == pytest.approx([1 / 9.6] * 9)
+    assert weights[0, 9].item() == pytest.approx(0.6 / 9.6)
+    assert weights[1, 9].item() == pytest.approx(0.4 / 9.6)
+
+
+def test_local_nusselt_of_conduction_and_of_a_heated_segment():
+    config = RBCConfig()
+    state = conduction_state(config)
+    torch.testing.assert_close(local_nusselt(state, config, 10), torch.full((1, 10), 0.5, dtype=torch.float64))
+    # heating only the bottom wall under segment 0 raises its bottom Nu alone
+    state.bottom_temperature[0, :9] += 0.1
+    local = local_nusselt(state, config, 10, wall="bottom")
+    expected_rise = 0.1 / (0.5 * config.dy) / config.delta_t * 9 / 9.6
+    assert local[0, 0].item() == pytest.approx(0.5 + expected_rise)
+    assert local[0, 1:].tolist() == pytest.approx([0.5] * 9)
+    with pytest.raises(ValueError, match="wall must be"):
+        local_nusselt(state, config, 10, wall="side")
+
+
+def test_paper_nusselt_uses_the_actuated_wall_temperature():
+    config = RBCConfig()
+    state = conduction_state(config)
+    state.bottom_temperature += 0.2 * torch.sin(torch.arange(config.nx, dtype=torch.float64) * config.dx)  # zero mean
+    bottom, _ = wall_nusselt_profiles(state, config)
+    assert not torch.allclose(bottom, torch.full_like(bottom, 0.5))
+    assert nusselt(state, config).item() == pytest.approx(0.5, abs=1e-12)
+
+
+def test_kinetic_energy_of_a_uniform_stream():
+    config = RBCConfig(nx=16, ny=8)
+    state = conduction_state(config)
+    state.u += 2.0
+    assert kinetic_energy(state).item() == pytest.approx(2.0)
+
+
+def test_roll_count():
+    config = RBCConfig()
+    assert roll_count(load_baseline(config)).tolist() == [4]
+    state = conduction_state(config, 2)
+    assert roll_count(state).tolist() == [0, 0]
+    x = (torch.arange(config.nx, dtype=torch.float64) + 0.5) * config.dx
+    state.v[0, config.ny // 2] = torch.sin(3 * x + 0.1)  # three periods: six rolls
+    state.v[1, config.ny // 2] = torch.cos(x) + 0.01 * torch.sin(40 * x)  # noise near zero is not a roll
+    assert roll_count(state).tolist() == [6, 2]
+    assert math.isclose(float(x[0]), config.dx / 2)

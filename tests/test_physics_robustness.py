@@ -1,0 +1,116 @@
+"""Bad input and diverging simulations give clear errors and lose nothing."""
+
+import math
+
+import pytest
+import torch
+
+from sb3_convection.physics.baseline import load_baseline
+from sb3_convection.physics.config import RBCConfig, SchemeConfig
+from sb3_convection.physics.solver import BoussinesqSolver
+from sb3_convection.physics.state import FlowState, SimulationDiverged
+
+
+def test_unknown_scheme_is_rejected():
+    with pytest.raises(ValueError, match="unknown time scheme 'rk4'"):
+        BoussinesqSolver(RBCConfig(nx=16, ny=8), 1, "rk4")
+    with pytest.raises(ValueError, match="unknown time scheme"):
+        SchemeConfig(name="euler")  # type: ignore[arg-type]
+
+
+def test_bad_config_values_are_rejected():
+    with pytest.raises(ValueError, match="even ny"):
+        RBCConfig(ny=63)
+    with pytest.raises(ValueError, match="unknown RBCConfig keys"):
+        RBCConfig.from_dict({"nx": 96, "raleigh": 1e4})
+
+
+def test_bad_bottom_temperature_is_rejected(small_config):
+    solver = BoussinesqSolver(small_config, 2)
+    with pytest.raises(ValueError, match=r"shape \(2, 48\)"):
+        solver.set_bottom_temperature(torch.full((48,), 2.0))
+    bad = torch.full((2, 48), 2.0)
+    bad[1, 3] = math.nan
+    with pytest.raises(ValueError, match="NaN"):
+        solver.set_bottom_temperature(bad)
+    with pytest.raises(ValueError, match="duration"):
+        solver.advance(-1.0)
+
+
+def test_nan_state_raises_with_env_index_and_time(small_config):
+    solver = BoussinesqSolver(small_config, 3, dtype=torch.float64, state=load_baseline(small_config))
+    solver.advance(1.0)
+    before = solver.state
+    broken = before.map(torch.clone)
+    broken.u[2, 5, 5] = math.nan
+    solver.state = broken
+    with pytest.raises(SimulationDiverged) as info:
+        solver.advance(1.0)
+    assert info.value.env_indices == [2]
+    assert info.value.times == pytest.approx([1.0])
+    assert "env 2 at t=1.0000" in str(info.value)
+    assert solver.state is broken  # the state before the failed advance is kept
+
+
+def test_nan_scalar_is_detected(small_config):
+    solver = BoussinesqSolver(small_config, 2, dtype=torch.float64, state=load_baseline(small_config))
+    solver.state.scalars[1, 0, 3, 3] = math.inf
+    with pytest.raises(SimulationDiverged) as info:
+        solver.advance(0.5)
+    assert info.value.env_indices == [1]
+
+
+def test_exploding_velocity_raises(small_config):
+    solver = BoussinesqSolver(small_config, 1, dtype=torch.float64, state=load_baseline(small_config))
+    solver.state.u = solver.state.u * 1e3
+    with pytest.raises(SimulationDiverged, match="velocity"):
+        solver.advance(0.5)
+
+
+def test_fixed_step_beyond_the_courant_limit_raises(small_config):
+    scheme = SchemeConfig.preset("paper", fixed_dt=0.5)
+    solver = BoussinesqSolver(small_config, 1, scheme, dtype=torch.float64, state=load_baseline(small_config))
+    with pytest.raises(SimulationDiverged, match="Courant"):
+        solver.advance(1.0)
+
+
+def test_state_round_trip_and_config_check(tmp_path, small_config):
+    solver = BoussinesqSolver(small_config, 2, dtype=torch.float64, state=load_baseline(small_config))
+    solver.advance(1.0)
+    path = tmp_path / "state.pt"
+    solver.state.save(path, small_config)
+    loaded, config = FlowState.load(path, small_config)
+    assert config == small_config
+    for name in ("u", "v", "scalars", "pressure", "time", "explicit_u", "previous_dt"):
+        assert torch.equal(getattr(loaded, name), getattr(solver.state, name))
+    # restarting from the file continues the same trajectory, history included
+    restarted = BoussinesqSolver(small_config, 2, dtype=torch.float64, state=loaded)
+    solver.advance(1.0)
+    restarted.advance(1.0)
+    assert torch.equal(restarted.state.scalars, solver.state.scalars)
+    with pytest.raises(ValueError, match="was written for"):
+        FlowState.load(path, RBCConfig(nx=48, ny=32, ra=2e4))
+
+
+def test_missing_and_corrupt_state_files(tmp_path, small_config):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        FlowState.load(tmp_path / "nothing.pt")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="corrupt"):
+        FlowState.load(corrupt)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(ValueError, match="not a sb3_convection.flow_state"):
+        FlowState.load(foreign)
+
+
+def test_missing_baseline_names_the_command():
+    with pytest.raises(FileNotFoundError, match="python -m sb3_convection.physics.baseline"):
+        load_baseline(RBCConfig(nx=40, ny=20))
+
+
+def test_wrong_state_shape_is_rejected(small_config):
+    state = load_baseline(RBCConfig())
+    with pytest.raises(ValueError, match="has shape"):
+        BoussinesqSolver(small_config, 1, state=state)
