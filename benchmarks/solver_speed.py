@@ -66,8 +66,9 @@ def synchronize(device: str) -> None:
 
 
 def make_solver(config, batch, scheme, dtype, device, compile_step):
-    return BoussinesqSolver(config, batch, scheme, device=device, dtype=dtype, compile=compile_step,
-                            state=load_baseline(config))
+    return BoussinesqSolver(
+        config, batch, scheme, device=device, dtype=dtype, compile=compile_step, state=load_baseline(config)
+    )
 
 
 def time_configuration(config, batch, scheme, dtype, device, compile_step, sim_time, repeats, profiles):
@@ -153,7 +154,9 @@ def main() -> None:
     best = min(fast, key=lambda k: fast[k]["seconds_per_episode_per_env"])
     summary = {
         "device": device,
-        "device_name": torch.cuda.get_device_name() if device.startswith("cuda") else platform.processor() or platform.machine(),
+        "device_name": torch.cuda.get_device_name()
+        if device.startswith("cuda")
+        else platform.processor() or platform.machine(),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "quick": args.quick,

@@ -101,12 +101,12 @@ def test_missing_and_corrupt_state_files(tmp_path, small_config):
         FlowState.load(corrupt)
     foreign = tmp_path / "foreign.pt"
     torch.save({"weights": torch.zeros(3)}, foreign)
-    with pytest.raises(ValueError, match="not a sb3_convection.flow_state"):
+    with pytest.raises(ValueError, match=r"not a sb3_convection\.flow_state"):
         FlowState.load(foreign)
 
 
 def test_missing_baseline_names_the_command():
-    with pytest.raises(FileNotFoundError, match="python -m sb3_convection.physics.baseline"):
+    with pytest.raises(FileNotFoundError, match=r"python -m sb3_convection\.physics\.baseline"):
         load_baseline(RBCConfig(nx=40, ny=20))
 
 

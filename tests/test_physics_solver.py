@@ -130,7 +130,8 @@ def test_compiled_step_matches_eager(small_config):
 
 
 def test_fixed_step_takes_the_paper_substeps(small_config):
-    solver = BoussinesqSolver(small_config, 1, SchemeConfig.preset("paper", fixed_dt=0.002), dtype=torch.float64,
-                              state=load_baseline(small_config))
+    solver = BoussinesqSolver(
+        small_config, 1, SchemeConfig.preset("paper", fixed_dt=0.002), dtype=torch.float64, state=load_baseline(small_config)
+    )
     assert solver.advance(1.5) == 750
     assert solver.state.time.item() == pytest.approx(1.5)

@@ -52,9 +52,7 @@ def load_baseline(config: RBCConfig | None = None, n_rolls: int = 4) -> FlowStat
     return state
 
 
-def spin_up(
-    config: RBCConfig, duration: float = SPIN_UP_TIME, n_rolls: int = 4, report_every: float = 25.0
-) -> FlowState:
+def spin_up(config: RBCConfig, duration: float = SPIN_UP_TIME, n_rolls: int = 4, report_every: float = 25.0) -> FlowState:
     """Integrate a perturbed conduction state to the steady uncontrolled state (float64, default scheme)."""
     solver = BoussinesqSolver(config, 1, dtype=torch.float64, state=perturbed_conduction_state(config, n_rolls=n_rolls))
     steps = max(1, math.ceil(duration / report_every))
@@ -69,8 +67,7 @@ def spin_up(
         )
     state = solver.state
     # the Adams-Bashforth history belongs to the step size used here; a restart begins with Euler
-    return FlowState(state.u, state.v, state.scalars, state.pressure, state.bottom_temperature,
-                     torch.zeros_like(state.time))
+    return FlowState(state.u, state.v, state.scalars, state.pressure, state.bottom_temperature, torch.zeros_like(state.time))
 
 
 def main(argv: list[str] | None = None) -> None:

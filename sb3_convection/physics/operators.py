@@ -33,9 +33,7 @@ def pad_u(u: Tensor) -> Tensor:
     return pad_x(torch.cat((-u[..., :1, :], u, -u[..., -1:, :]), dim=-2))
 
 
-def pad_scalar(
-    s: Tensor, bottom_sign: Tensor, bottom_offset: Tensor, top_sign: Tensor, top_offset: Tensor
-) -> Tensor:
+def pad_scalar(s: Tensor, bottom_sign: Tensor, bottom_offset: Tensor, top_sign: Tensor, top_offset: Tensor) -> Tensor:
     """Ghost-pad scalars: periodic in x, ``ghost = sign * s_wall_cell + offset`` at each wall.
 
     Dirichlet value ``w`` gives ``sign = -1, offset = 2w``; Neumann gradient ``g`` gives ``sign = +1`` and

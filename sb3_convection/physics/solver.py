@@ -247,9 +247,7 @@ class BoussinesqSolver:
 
     def max_velocity(self) -> Tensor:
         """``(B, 2)``: max ``|u|`` and max ``|v|`` of each environment."""
-        return torch.stack(
-            (self.state.u.abs().amax(dim=(-2, -1)), self.state.v.abs().amax(dim=(-2, -1))), dim=-1
-        )
+        return torch.stack((self.state.u.abs().amax(dim=(-2, -1)), self.state.v.abs().amax(dim=(-2, -1))), dim=-1)
 
     def step_limit(self, max_velocity: Tensor) -> Tensor:
         """Largest stable step ``(B,)`` (float64) for the given ``(B, 2)`` max velocities."""

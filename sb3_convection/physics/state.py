@@ -92,9 +92,7 @@ class FlowState:
             keep_dtype = name == "time" or dtype is None
             return tensor.to(device=device) if keep_dtype else tensor.to(device=device, dtype=dtype)
 
-        return FlowState(
-            **{k: None if t is None else convert(k, t) for k, t in self._tensor_fields().items()}
-        )
+        return FlowState(**{k: None if t is None else convert(k, t) for k, t in self._tensor_fields().items()})
 
     def check_shapes(self, config: RBCConfig) -> None:
         """Raise ``ValueError`` if the tensors do not fit ``config``."""

@@ -1,0 +1,1 @@
+"""Command-line jobs (demo, and later train / evaluate / report) with their metrics and plots."""
