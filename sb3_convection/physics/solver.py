@@ -29,6 +29,7 @@ independent simulations that only share the tensor operations.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -115,11 +116,10 @@ class BoussinesqSolver:
         self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
         self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
         self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
-        self._step_function: Callable[..., tuple[Tensor, ...]] = self._step
-        self.compiled = False
+        self._step_function: Callable[..., tuple] = self._controlled_step
+        self.compiled = compile
         if compile:
-            self._step_function = torch.compile(self._step, dynamic=False)
-            self.compiled = True
+            self._step_function = torch.compile(self._controlled_step, dynamic=False)
         self.reset(state)
 
     # ----------------------------------------------------------------------------------------------
@@ -252,9 +252,9 @@ class BoussinesqSolver:
     def step_limit(self, max_velocity: Tensor) -> Tensor:
         """Largest stable step ``(B,)`` (float64) for the given ``(B, 2)`` max velocities."""
         cfg, scheme = self.config, self.scheme
-        max_velocity = max_velocity.to(torch.float64)
         if scheme.fixed_dt is not None:
-            return torch.full((self.batch_size,), scheme.fixed_dt, dtype=torch.float64, device=self.device)
+            return torch.full_like(max_velocity[:, 0], scheme.fixed_dt, dtype=torch.float64)
+        max_velocity = max_velocity.to(torch.float64)
         rate = max_velocity[:, 0] / cfg.dx + max_velocity[:, 1] / cfg.dy
         dt_cfl = scheme.cfl / rate.clamp_min(1e-30)
         largest_diffusivity = max(cfg.viscosity, *(s.diffusivity for s in cfg.scalars))
@@ -262,13 +262,58 @@ class BoussinesqSolver:
         dt_fourier = scheme.fourier / (largest_diffusivity * explicit_stiffness)
         return dt_cfl.clamp(max=min(dt_fourier, scheme.dt_max))
 
-    def courant_number(self, dt: Tensor, max_velocity: Tensor) -> Tensor:
-        return dt * (max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy)
+    def _controlled_step(
+        self,
+        fields: tuple[Tensor, ...],
+        history: tuple[Tensor, ...],
+        previous_dt: Tensor,
+        remaining: Tensor,
+        max_velocity: Tensor,
+        bottom_offset: Tensor,
+        top_offset: Tensor,
+    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """Choose each environment's step, check it, take it where time remains; pure function.
 
-    def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
-        indices = torch.nonzero(bad).flatten().tolist()
-        times = (self.state.time + elapsed)[indices].tolist()
-        return SimulationDiverged(indices, times, reason)
+        Planning, checks and masking live here so that a compiled step costs one host synchronisation.
+
+        :param previous_dt: ``(B,)`` float64, 0 where there is no Adams-Bashforth history yet.
+        :param remaining: ``(B,)`` float64 time left in the advance.
+        :return: fields, history, previous_dt, remaining, max_velocity, a ``(B,)`` failure code
+            (see :data:`FAILURES`) and ``(any time left, any failure)``.
+        """
+        scheme = self.scheme
+        active = remaining > REMAINING_TOLERANCE
+        limit = self.step_limit(max_velocity)
+        n_steps = torch.ceil(remaining / limit - 1e-9).clamp_min(1)
+        dt = torch.where(active, remaining / n_steps, torch.ones_like(remaining))
+        ratio = torch.where(previous_dt > 0, dt / previous_dt.clamp_min(1e-30), torch.zeros_like(dt))
+        rate = max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy
+        unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
+        failure = torch.where(
+            unstable,
+            1,
+            torch.where(limit < scheme.dt_min, 2, torch.where(dt * rate > scheme.cfl_limit, 3, 0)),
+        ) * active.long()
+        out = self._step(*fields, *history, dt.to(self.dtype), ratio.to(self.dtype), bottom_offset, top_offset)
+        new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
+
+        def keep_finished(new: Tensor, old: Tensor) -> Tensor:
+            return torch.where(active.view(-1, *([1] * (new.dim() - 1))), new, old)
+
+        new_fields = tuple(keep_finished(n, o) for n, o in zip(new_fields, fields, strict=True))
+        new_history = tuple(keep_finished(n, o) for n, o in zip(new_history, history, strict=True))
+        step = torch.where(active, dt, torch.zeros_like(dt))
+        new_remaining = remaining - step
+        flags = torch.stack(((new_remaining > REMAINING_TOLERANCE).any(), (failure > 0).any()))
+        return (
+            new_fields,
+            new_history,
+            torch.where(active, dt, previous_dt),
+            new_remaining,
+            keep_finished(new_max_velocity, max_velocity),
+            failure,
+            flags,
+        )
 
     def advance(self, duration: float) -> int:
         """Integrate every environment by ``duration`` time units with adaptive steps.
@@ -278,93 +323,57 @@ class BoussinesqSolver:
 
         :return: the number of steps taken (the largest over the batch).
         """
-        if not (math.isfinite(duration) and duration > 0):
+        if not (math.isfinite(duration) and duration > 10 * REMAINING_TOLERANCE):
             raise ValueError(f"duration must be positive and finite, got {duration}")
-        scheme = self.scheme
         start = self.state
-        state = start
         bottom_offset, top_offset = self._ghost_offsets()
-        remaining = torch.full((self.batch_size,), float(duration), dtype=torch.float64, device=self.device)
-        elapsed = torch.zeros_like(remaining)
+        fields = (start.u, start.v, start.scalars, start.pressure)
+        if start.previous_dt is None:
+            history = (torch.zeros_like(start.u), torch.zeros_like(start.v[:, 1:-1]), torch.zeros_like(start.scalars))
+            previous_dt = torch.zeros_like(start.time)
+        else:
+            history = (start.explicit_u, start.explicit_v, start.explicit_scalars)
+            previous_dt = start.previous_dt
+        remaining = torch.full_like(start.time, float(duration))
         max_velocity = self.max_velocity()
-        zeros = (torch.zeros_like(state.u), torch.zeros_like(state.v[:, 1:-1]), torch.zeros_like(state.scalars))
         steps = 0
         while True:
-            active = remaining > 1e-9 * duration
-            if not bool(active.any()):
-                break
-            # one host synchronisation per step for all the checks
-            limit = self.step_limit(max_velocity)
-            n_steps = torch.ceil(remaining / limit - 1e-9).clamp_min(1)
-            dt = torch.where(active, remaining / n_steps, torch.ones_like(remaining))
-            unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
-            collapsed = limit < scheme.dt_min
-            too_fast = self.courant_number(dt, max_velocity) > scheme.cfl_limit
-            bad = active & (unstable | collapsed | too_fast)
-            if bool(bad.any()):
-                self.state = start
-                reason = (
-                    "non-finite or excessive velocity"
-                    if bool((bad & unstable).any())
-                    else ("time step collapsed" if bool((bad & collapsed).any()) else "Courant number beyond limit")
-                )
-                raise self._diverged(bad, reason, elapsed)
-            if state.previous_dt is None:
-                ratio = torch.zeros_like(dt)
-                history = zeros
-            else:
-                ratio = dt / state.previous_dt
-                history = (state.explicit_u, state.explicit_v, state.explicit_scalars)
-            out = self._step_function(
-                state.u,
-                state.v,
-                state.scalars,
-                state.pressure,
-                *history,
-                dt.to(self.dtype),
-                ratio.to(self.dtype),
-                bottom_offset,
-                top_offset,
+            fields, history, previous_dt, new_remaining, max_velocity, failure, flags = self._call_step(
+                fields, history, previous_dt, remaining, max_velocity, bottom_offset, top_offset
             )
-            new = FlowState(
-                u=out[0],
-                v=out[1],
-                scalars=out[2],
-                pressure=out[3],
-                bottom_temperature=state.bottom_temperature,
-                time=state.time,
-                explicit_u=out[4],
-                explicit_v=out[5],
-                explicit_scalars=out[6],
-                previous_dt=dt,
-            )
-            speed = out[7]
-            if not bool(active.all()):
-                # environments that already reached the end keep their state (never the first step)
-                new = _where_active(active, new, state)
-                speed = torch.where(active[:, None], speed, max_velocity)
-            state = new
-            max_velocity = speed
-            step = torch.where(active, dt, torch.zeros_like(dt))
-            remaining = remaining - step
-            elapsed = elapsed + step
             steps += 1
-        if not bool(torch.isfinite(state.scalars).all()):
-            bad = ~torch.isfinite(state.scalars).flatten(1).all(-1)
-            self.state = start
-            raise self._diverged(bad, "non-finite scalar field", elapsed)
-        state.time = state.time + duration
-        self.state = state
+            time_left, failed = flags.tolist()
+            if failed:
+                bad = failure > 0
+                reason = FAILURES[int(failure[bad][0])]
+                raise self._diverged(bad, reason, duration - remaining)
+            remaining = new_remaining
+            if not time_left:
+                break
+        scalars_finite = torch.isfinite(fields[2]).flatten(1).all(-1)
+        if not bool(scalars_finite.all()):
+            raise self._diverged(~scalars_finite, "non-finite scalar field", torch.full_like(remaining, duration))
+        self.state = FlowState(
+            *fields, start.bottom_temperature, start.time + duration, *history, previous_dt=previous_dt.clone()
+        )
         return steps
 
+    def _call_step(self, *args: Tensor | tuple[Tensor, ...]) -> tuple:
+        try:
+            return self._step_function(*args)
+        except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
+            if not self.compiled:
+                raise
+            warnings.warn(f"torch.compile failed, the solver runs eagerly: {error!r}", stacklevel=3)
+            self._step_function = self._controlled_step
+            self.compiled = False
+            return self._step_function(*args)
 
-def _where_active(active: Tensor, new: FlowState, old: FlowState) -> FlowState:
-    """``new`` for the environments where ``active`` is true, ``old`` elsewhere."""
+    def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
+        indices = torch.nonzero(bad).flatten().tolist()
+        times = (self.state.time + elapsed)[indices].tolist()
+        return SimulationDiverged(indices, times, reason)
 
-    def choose(name: str, a: Tensor | None) -> Tensor | None:
-        b = getattr(old, name)
-        if a is None or b is None:
-            return a
-        return torch.where(active.view(-1, *([1] * (a.dim() - 1))), a, b)
 
-    return FlowState(**{name: choose(name, t) for name, t in new._tensor_fields().items()})
+REMAINING_TOLERANCE = 1e-9  # time units; below this an advance has reached its end
+FAILURES = {1: "non-finite or excessive velocity", 2: "time step collapsed", 3: "Courant number beyond limit"}
