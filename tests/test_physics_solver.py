@@ -135,3 +135,23 @@ def test_fixed_step_takes_the_paper_substeps(small_config):
     )
     assert solver.advance(1.5) == 750
     assert solver.state.time.item() == pytest.approx(1.5)
+
+
+def test_resetting_one_environment_leaves_the_others(small_config):
+    config = small_config
+    base = load_baseline(config)
+    batch = BoussinesqSolver(config, 2, dtype=torch.float64, state=base)
+    profile = 2.0 + 0.5 * torch.sin(torch.arange(config.nx, dtype=torch.float64) * config.dx)
+    batch.set_bottom_temperature(profile.expand(2, -1))
+    batch.advance(3.0)
+    untouched = batch.state.scalars[0].clone()
+    batch.reset_envs([1], base)
+    assert torch.equal(batch.state.scalars[0], untouched)
+    assert torch.equal(batch.state.scalars[1], base.scalars[0])
+    assert batch.state.time.tolist() == [3.0, 0.0]
+    fresh = BoussinesqSolver(config, 1, dtype=torch.float64, state=base)
+    batch.set_bottom_temperature(profile.expand(2, -1))
+    fresh.set_bottom_temperature(profile[None])
+    batch.advance(1.5)
+    fresh.advance(1.5)  # the reset environment starts afresh, with an Euler first step
+    torch.testing.assert_close(batch.state.scalars[1:], fresh.state.scalars, rtol=0, atol=1e-12)

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
+from sb3_convection.physics.initial_conditions import conduction_state
 from sb3_convection.physics.linear_solvers import (
     ImplicitYDiffusion,
     PoissonSolver,
@@ -127,8 +128,6 @@ class BoussinesqSolver:
     def reset(self, state: FlowState | None = None) -> None:
         """Start from ``state`` (a one-environment state is broadcast to the batch), or from conduction."""
         if state is None:
-            from sb3_convection.physics.initial_conditions import conduction_state
-
             state = conduction_state(self.config, 1)
         if state.batch_size == 1 and self.batch_size > 1:
             state = state.repeat(self.batch_size)
@@ -145,22 +144,15 @@ class BoussinesqSolver:
         if state.batch_size != len(index):
             raise ValueError(f"{len(index)} environments to reset but the state holds {state.batch_size}")
         state.check_shapes(self.config)
-        new = state.to(device=self.device, dtype=self.dtype)
-        current = self.state
-        if new.previous_dt is None or current.previous_dt is None:
-            current = FlowState(
-                current.u, current.v, current.scalars, current.pressure, current.bottom_temperature, current.time
-            )
-            new = FlowState(new.u, new.v, new.scalars, new.pressure, new.bottom_temperature, new.time)
+        # zero history marks a fresh start per environment, so the others keep their Adams-Bashforth history
+        new = state.to(device=self.device, dtype=self.dtype).with_history()
 
         def replace(name: str, tensor: Tensor | None) -> Tensor | None:
-            if tensor is None:
-                return None
             tensor = tensor.clone()
             tensor[index] = getattr(new, name)
             return tensor
 
-        self.state = FlowState(**{name: replace(name, t) for name, t in current._tensor_fields().items()})
+        self.state = FlowState(**{name: replace(name, t) for name, t in self.state.with_history()._tensor_fields().items()})
 
     def set_bottom_temperature(self, profile: Tensor | np.ndarray) -> None:
         """Set the bottom-wall temperature ``T_H + dT(x)`` of every environment, shape ``(B, nx)``.
@@ -289,11 +281,14 @@ class BoussinesqSolver:
         ratio = torch.where(previous_dt > 0, dt / previous_dt.clamp_min(1e-30), torch.zeros_like(dt))
         rate = max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy
         unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
-        failure = torch.where(
-            unstable,
-            1,
-            torch.where(limit < scheme.dt_min, 2, torch.where(dt * rate > scheme.cfl_limit, 3, 0)),
-        ) * active.long()
+        failure = (
+            torch.where(
+                unstable,
+                1,
+                torch.where(limit < scheme.dt_min, 2, torch.where(dt * rate > scheme.cfl_limit, 3, 0)),
+            )
+            * active.long()
+        )
         out = self._step(*fields, *history, dt.to(self.dtype), ratio.to(self.dtype), bottom_offset, top_offset)
         new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
 
@@ -328,12 +323,9 @@ class BoussinesqSolver:
         start = self.state
         bottom_offset, top_offset = self._ghost_offsets()
         fields = (start.u, start.v, start.scalars, start.pressure)
-        if start.previous_dt is None:
-            history = (torch.zeros_like(start.u), torch.zeros_like(start.v[:, 1:-1]), torch.zeros_like(start.scalars))
-            previous_dt = torch.zeros_like(start.time)
-        else:
-            history = (start.explicit_u, start.explicit_v, start.explicit_scalars)
-            previous_dt = start.previous_dt
+        with_history = start.with_history()
+        history = (with_history.explicit_u, with_history.explicit_v, with_history.explicit_scalars)
+        previous_dt = with_history.previous_dt
         remaining = torch.full_like(start.time, float(duration))
         max_velocity = self.max_velocity()
         steps = 0

@@ -39,7 +39,8 @@ class FlowState:
     """State of ``B`` environments (shapes in :mod:`sb3_convection.physics.operators`).
 
     ``explicit_*`` hold the previous step's explicit right-hand sides for Adams-Bashforth and
-    ``previous_dt`` its step; they are ``None`` after a reset, when the first step is forward Euler.
+    ``previous_dt`` its step; they are ``None`` after a reset (or ``previous_dt`` is 0 for an environment),
+    and the first step is then forward Euler.
 
     :param u: x-velocity ``(B, ny, nx)``.
     :param v: y-velocity ``(B, ny+1, nx)`` including the two wall rows.
@@ -74,6 +75,18 @@ class FlowState:
     def map(self, function: Any) -> FlowState:
         """A new state with ``function`` applied to every tensor (``None`` history stays ``None``)."""
         return FlowState(**{k: None if t is None else function(t) for k, t in self._tensor_fields().items()})
+
+    def with_history(self) -> FlowState:
+        """This state with a zero history (``previous_dt = 0``) in place of a missing one."""
+        if self.previous_dt is not None:
+            return self
+        return dataclasses.replace(
+            self,
+            explicit_u=torch.zeros_like(self.u),
+            explicit_v=torch.zeros_like(self.v[:, 1:-1]),
+            explicit_scalars=torch.zeros_like(self.scalars),
+            previous_dt=torch.zeros_like(self.time),
+        )
 
     def select(self, index: Tensor | list[int] | slice) -> FlowState:
         """The environments ``index`` of the batch."""
