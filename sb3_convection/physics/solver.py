@@ -117,10 +117,12 @@ class BoussinesqSolver:
         self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
         self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
         self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
-        self._step_function: Callable[..., tuple] = self._controlled_step
+        self._plan_function: Callable[..., tuple] = self._plan_step
+        self._physics_function: Callable[..., tuple] = self._masked_step
         self.compiled = compile
         if compile:
-            self._step_function = torch.compile(self._controlled_step, dynamic=False)
+            self._plan_function = torch.compile(self._plan_step, dynamic=False)
+            self._physics_function = torch.compile(self._masked_step, dynamic=False)
         self.reset(state)
 
     # ----------------------------------------------------------------------------------------------
@@ -254,24 +256,13 @@ class BoussinesqSolver:
         dt_fourier = scheme.fourier / (largest_diffusivity * explicit_stiffness)
         return dt_cfl.clamp(max=min(dt_fourier, scheme.dt_max))
 
-    def _controlled_step(
-        self,
-        fields: tuple[Tensor, ...],
-        history: tuple[Tensor, ...],
-        previous_dt: Tensor,
-        remaining: Tensor,
-        max_velocity: Tensor,
-        bottom_offset: Tensor,
-        top_offset: Tensor,
-    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """Choose each environment's step, check it, take it where time remains; pure function.
-
-        Planning, checks and masking live here so that a compiled step costs one host synchronisation.
+    def _plan_step(self, previous_dt: Tensor, remaining: Tensor, max_velocity: Tensor) -> tuple[Tensor, ...]:
+        """Each environment's next step and its checks; pure function.
 
         :param previous_dt: ``(B,)`` float64, 0 where there is no Adams-Bashforth history yet.
         :param remaining: ``(B,)`` float64 time left in the advance.
-        :return: fields, history, previous_dt, remaining, max_velocity, a ``(B,)`` failure code
-            (see :data:`FAILURES`) and ``(any time left, any failure)``.
+        :return: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, and a ``(B,)``
+            failure code (see :data:`FAILURES`).
         """
         scheme = self.scheme
         active = remaining > REMAINING_TOLERANCE
@@ -289,7 +280,25 @@ class BoussinesqSolver:
             )
             * active.long()
         )
-        out = self._step(*fields, *history, dt.to(self.dtype), ratio.to(self.dtype), bottom_offset, top_offset)
+        return active, dt, dt.to(self.dtype), ratio.to(self.dtype), failure
+
+    def _masked_step(
+        self,
+        fields: tuple[Tensor, ...],
+        history: tuple[Tensor, ...],
+        plan: tuple[Tensor, ...],
+        previous_dt: Tensor,
+        remaining: Tensor,
+        max_velocity: Tensor,
+        bottom_offset: Tensor,
+        top_offset: Tensor,
+    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor]:
+        """Take the planned step where time remains; pure function.
+
+        :return: fields, history, previous_dt, remaining, max_velocity and ``(any time left, any failure)``.
+        """
+        active, dt, step_dt, ratio, failure = plan
+        out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset)
         new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
 
         def keep_finished(new: Tensor, old: Tensor) -> Tensor:
@@ -306,9 +315,24 @@ class BoussinesqSolver:
             torch.where(active, dt, previous_dt),
             new_remaining,
             keep_finished(new_max_velocity, max_velocity),
-            failure,
             flags,
         )
+
+    def _controlled_step(
+        self,
+        fields: tuple[Tensor, ...],
+        history: tuple[Tensor, ...],
+        previous_dt: Tensor,
+        remaining: Tensor,
+        max_velocity: Tensor,
+        bottom_offset: Tensor,
+        top_offset: Tensor,
+    ) -> tuple:
+        """One planned, checked and masked step; see :meth:`_plan_step` and :meth:`_masked_step`."""
+        # two compiled graphs: within one, inductor would recompute the (B,) plan inside every field loop
+        plan = self._plan_function(previous_dt, remaining, max_velocity)
+        out = self._physics_function(fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset)
+        return (*out[:5], plan[4], out[5])
 
     def advance(self, duration: float) -> int:
         """Integrate every environment by ``duration`` time units with adaptive steps.
@@ -352,14 +376,14 @@ class BoussinesqSolver:
 
     def _call_step(self, *args: Tensor | tuple[Tensor, ...]) -> tuple:
         try:
-            return self._step_function(*args)
+            return self._controlled_step(*args)
         except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
             if not self.compiled:
                 raise
             warnings.warn(f"torch.compile failed, the solver runs eagerly: {error!r}", stacklevel=3)
-            self._step_function = self._controlled_step
+            self._plan_function, self._physics_function = self._plan_step, self._masked_step
             self.compiled = False
-            return self._step_function(*args)
+            return self._controlled_step(*args)
 
     def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
         indices = torch.nonzero(bad).flatten().tolist()
