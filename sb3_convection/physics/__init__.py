@@ -1,0 +1,31 @@
+"""The Boussinesq solver: batched states, operators, time stepping, diagnostics. Knows nothing of RL."""
+
+from sb3_convection.physics.baseline import load_baseline
+from sb3_convection.physics.config import RBCConfig, ScalarSpec, SchemeConfig, WallCondition
+from sb3_convection.physics.diagnostics import (
+    kinetic_energy,
+    local_nusselt,
+    max_divergence,
+    nusselt,
+    nusselt_depth,
+    roll_count,
+)
+from sb3_convection.physics.solver import BoussinesqSolver
+from sb3_convection.physics.state import FlowState, SimulationDiverged
+
+__all__ = [
+    "BoussinesqSolver",
+    "FlowState",
+    "RBCConfig",
+    "ScalarSpec",
+    "SchemeConfig",
+    "SimulationDiverged",
+    "WallCondition",
+    "kinetic_energy",
+    "load_baseline",
+    "local_nusselt",
+    "max_divergence",
+    "nusselt",
+    "nusselt_depth",
+    "roll_count",
+]
