@@ -292,23 +292,29 @@ class BoussinesqSolver:
         max_velocity: Tensor,
         bottom_offset: Tensor,
         top_offset: Tensor,
+        masked: bool,
     ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor]:
         """Take the planned step where time remains; pure function.
 
-        :return: fields, history, previous_dt, remaining, max_velocity and ``(any time left, any failure)``.
+        :param masked: some environment may have reached the end (``False`` when every one is known to run).
+        :return: fields, history, previous_dt, remaining, max_velocity and
+            ``(any time left, any failure, time left everywhere)``.
         """
         active, dt, step_dt, ratio, failure = plan
         out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset)
         new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
 
         def keep_finished(new: Tensor, old: Tensor) -> Tensor:
+            if not masked:  # every environment is still running: skip a pass over every field
+                return new
             return torch.where(active.view(-1, *([1] * (new.dim() - 1))), new, old)
 
         new_fields = tuple(keep_finished(n, o) for n, o in zip(new_fields, fields, strict=True))
         new_history = tuple(keep_finished(n, o) for n, o in zip(new_history, history, strict=True))
         step = torch.where(active, dt, torch.zeros_like(dt))
         new_remaining = remaining - step
-        flags = torch.stack(((new_remaining > REMAINING_TOLERANCE).any(), (failure > 0).any()))
+        still_running = new_remaining > REMAINING_TOLERANCE
+        flags = torch.stack((still_running.any(), (failure > 0).any(), still_running.all()))
         return (
             new_fields,
             new_history,
@@ -327,11 +333,14 @@ class BoussinesqSolver:
         max_velocity: Tensor,
         bottom_offset: Tensor,
         top_offset: Tensor,
+        masked: bool,
     ) -> tuple:
         """One planned, checked and masked step; see :meth:`_plan_step` and :meth:`_masked_step`."""
         # two compiled graphs: within one, inductor would recompute the (B,) plan inside every field loop
         plan = self._plan_function(previous_dt, remaining, max_velocity)
-        out = self._physics_function(fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset)
+        out = self._physics_function(
+            fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset, masked
+        )
         return (*out[:5], plan[4], out[5])
 
     def advance(self, duration: float) -> int:
@@ -353,12 +362,13 @@ class BoussinesqSolver:
         remaining = torch.full_like(start.time, float(duration))
         max_velocity = self.max_velocity()
         steps = 0
+        all_running = True
         while True:
             fields, history, previous_dt, new_remaining, max_velocity, failure, flags = self._call_step(
-                fields, history, previous_dt, remaining, max_velocity, bottom_offset, top_offset
+                fields, history, previous_dt, remaining, max_velocity, bottom_offset, top_offset, not all_running
             )
             steps += 1
-            time_left, failed = flags.tolist()
+            time_left, failed, all_running = flags.tolist()
             if failed:
                 bad = failure > 0
                 reason = FAILURES[int(failure[bad][0])]
@@ -374,7 +384,7 @@ class BoussinesqSolver:
         )
         return steps
 
-    def _call_step(self, *args: Tensor | tuple[Tensor, ...]) -> tuple:
+    def _call_step(self, *args: Tensor | tuple[Tensor, ...] | bool) -> tuple:
         try:
             return self._controlled_step(*args)
         except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
