@@ -88,10 +88,6 @@ class FlowState:
             previous_dt=torch.zeros_like(self.time),
         )
 
-    def select(self, index: Tensor | list[int] | slice) -> FlowState:
-        """The environments ``index`` of the batch."""
-        return self.map(lambda t: t[index])
-
     def repeat(self, batch_size: int) -> FlowState:
         """Broadcast a one-environment state to ``batch_size`` environments."""
         if self.batch_size != 1:
