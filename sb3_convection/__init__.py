@@ -1,5 +1,13 @@
 """sb3_convection: deep reinforcement learning control of buoyancy-driven convection."""
 
+import gymnasium as gym
+
+from sb3_convection.envs import SMALL_GRID
 from sb3_convection.version import __version__
+
+# registered on import, like gymnasium's own environments; every parameter stays a gym.make keyword
+for _env_id, _kwargs in (("sb3_convection/RBC-v0", {}), ("sb3_convection/RBCSmall-v0", SMALL_GRID)):
+    if _env_id not in gym.registry:
+        gym.register(id=_env_id, entry_point="sb3_convection.envs.rbc_env:RBCEnv", kwargs=dict(_kwargs))
 
 __all__ = ["__version__"]

@@ -10,6 +10,8 @@ From a perturbed conduction state the Nusselt number is steady to 1e-7 after abo
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import logging
 import math
 import os
@@ -49,6 +51,35 @@ def load_baseline(config: RBCConfig | None = None, n_rolls: int = 4) -> FlowStat
             f"--pr {config.pr:g} --output PATH` and load it with FlowState.load"
         )
     state, _ = FlowState.load(path, config)
+    return state
+
+
+def cache_directory() -> Path:
+    """Where spun-up baselines of non-shipped configs are kept (``$SB3_CONVECTION_CACHE`` overrides it)."""
+    return Path(os.environ.get("SB3_CONVECTION_CACHE", Path.home() / ".cache" / "sb3_convection"))
+
+
+def cached_baseline(config: RBCConfig, n_rolls: int = 4) -> FlowState:
+    """The shipped baseline of ``config``, else one spun up earlier, else a new spin-up (then cached).
+
+    A spin-up takes about 250 time units of simulation: seconds on the small grid, a minute or two on
+    the paper's.
+    """
+    shipped = baseline_path(config, n_rolls)
+    if shipped.exists():
+        return load_baseline(config, n_rolls)
+    # the shipped names carry only Ra, Pr and the grid; a cache entry must identify the whole config
+    digest = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+    cached = cache_directory() / baseline_filename(config, n_rolls).replace(".pt", f"_{digest}.pt")
+    if cached.exists():
+        return FlowState.load(cached, config)[0]
+    logger.warning("no baseline state for %s: spinning one up (%.0f time units), cached in %s", config, SPIN_UP_TIME, cached)
+    state = spin_up(config, n_rolls=n_rolls)
+    rolls = int(roll_count(state)[0])
+    if rolls != n_rolls:
+        logger.warning("the spin-up for %s settled in %d rolls, not %d", config, rolls, n_rolls)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    state.save(cached, config)
     return state
 
 

@@ -1,0 +1,229 @@
+"""``B`` convection-control environments advanced as one solver batch.
+
+This is the engine under every environment of the package: the Gymnasium env is a batch of one, the
+SB3 VecEnv a batch of ``n_envs``, the multi-agent envs batches of flow copies whose agents share a wall.
+It owns the episode bookkeeping (actions taken, truncation, divergence), so all of them behave alike.
+
+Observation (``ConvectionTask.observation_shape``, float32, channels first): the fields at the cell
+centres, averaged over ``f x f`` blocks of cells (``f = observation_downsample``, 2 by default: 96x64 to
+48x32), in rows from the bottom wall up:
+
+* channel 0: ``(T - (T_H + T_C) / 2) / (T_H - T_C)``, so -0.5 at the top wall and +0.5 at the mean bottom wall;
+* channels 1, 2: ``u`` and ``v`` in free-fall units (order 1 already; ``u`` averaged from the faces);
+* channel 3 (optional): the previous action after clipping, zero mean and cap (``a~``), each column holding
+  the value of the segment that contains its centre (zero after a reset).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from sb3_convection.envs.actuation import WallActuation
+from sb3_convection.envs.task import ConvectionTask
+from sb3_convection.physics import (
+    BoussinesqSolver,
+    FlowState,
+    SimulationDiverged,
+    local_nusselt,
+    nusselt,
+    roll_count,
+)
+from sb3_convection.physics.baseline import cached_baseline
+from sb3_convection.physics.diagnostics import HALF_HEIGHT
+
+logger = logging.getLogger(__name__)
+
+Tensor = torch.Tensor
+
+
+def check_actions(actions: np.ndarray | Tensor, expected_shape: tuple[int, ...]) -> np.ndarray:
+    """The actions as float64, or a ``ValueError`` for a wrong shape or a non-finite value."""
+    array = np.asarray(actions.detach().cpu() if isinstance(actions, Tensor) else actions, dtype=np.float64)
+    if array.shape != expected_shape:
+        if array.size == int(np.prod(expected_shape)):
+            array = array.reshape(expected_shape)  # e.g. (B, N, 1) from agents with one action each
+        else:
+            raise ValueError(f"actions must have shape {expected_shape}, got {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError(f"actions must be finite, got NaN or inf in {array.tolist()}")
+    return array
+
+
+@dataclass
+class BatchStep:
+    """What one action period produced for every environment of the batch.
+
+    :param observation: ``(B, C, h, w)`` float32.
+    :param nusselt: ``(B,)`` paper normalisation (conduction = 0.5).
+    :param local_nusselt: ``(B, N)`` per segment, paper normalisation.
+    :param rolls: ``(B,)`` number of convection rolls.
+    :param truncated: ``(B,)`` the episode ended (time limit or divergence).
+    :param diverged: ``(B,)`` the simulation diverged during this period.
+    """
+
+    observation: np.ndarray
+    nusselt: np.ndarray
+    local_nusselt: np.ndarray
+    rolls: np.ndarray
+    truncated: np.ndarray
+    diverged: np.ndarray
+
+
+class ConvectionBatch:
+    """``batch_size`` independent episodes of ``task`` stepped together.
+
+    :param task: the environment parameters.
+    :param batch_size: number of simultaneous episodes.
+    """
+
+    def __init__(self, task: ConvectionTask, batch_size: int = 1) -> None:
+        self.task = task
+        self.config = task.physics
+        self.batch_size = batch_size
+        dtype = task.torch_dtype
+        self.solver = BoussinesqSolver(
+            self.config, batch_size, task.scheme, device=task.device, dtype=dtype, compile=task.compile
+        )
+        if task.baseline is not None:
+            baseline, _ = FlowState.load(task.baseline, self.config)
+        else:
+            baseline = cached_baseline(self.config)
+        if baseline.batch_size != 1:
+            raise ValueError(f"the baseline file must hold one environment, it holds {baseline.batch_size}")
+        self.baseline = baseline.to(device=task.device)
+        self.actuation = WallActuation(
+            self.config.nx,
+            task.n_segments,
+            task.amplitude_cap,
+            task.smoothing_fraction,
+            task.action_scale,
+            dtype=dtype,
+            device=task.device,
+        )
+        n_columns = task.observation_shape[-1]
+        centres = (torch.arange(n_columns, dtype=torch.float64) + 0.5) / n_columns
+        owner = torch.floor(centres * task.n_segments).long()
+        self._column_segments = F.one_hot(owner, task.n_segments).to(dtype=dtype, device=task.device)
+        self.previous_actions = torch.zeros(batch_size, task.n_segments, dtype=dtype, device=task.device)
+        self.elapsed_steps = np.zeros(batch_size, dtype=np.int64)
+        self.finished = np.ones(batch_size, dtype=bool)  # no episode has started yet
+        self.solver.reset(self.baseline)
+        self._last = self._measure()
+        self._last.observation = self.observe()
+
+    # ----------------------------------------------------------------------------------------------
+    def reset(self, indices: Sequence[int], shifts: Sequence[int] | None = None) -> np.ndarray:
+        """Start new episodes in ``indices`` from the baseline, rolled by ``shifts`` cells in x.
+
+        :return: the observations of the reset environments, ``(len(indices), C, h, w)``.
+        """
+        indices = list(indices)
+        shifts = [0] * len(indices) if shifts is None else [int(shift) for shift in shifts]
+        self.solver.reset_envs(indices, self._shifted_baseline(shifts))
+        self.previous_actions[indices] = 0.0
+        self.elapsed_steps[indices] = 0
+        self.finished[indices] = False
+        measured = self._measure()
+        observation = self.observe()
+        for name in ("nusselt", "local_nusselt", "rolls"):
+            getattr(self._last, name)[indices] = getattr(measured, name)[indices]
+        self._last.observation[indices] = observation[indices]
+        return observation[indices]
+
+    def step(self, actions: np.ndarray | Tensor) -> BatchStep:
+        """Apply one action per segment and environment, ``(B, N)``, for ``task.action_duration``.
+
+        Actions are clipped to [-1, 1]. An environment whose simulation diverges keeps its last valid
+        observation and Nusselt numbers, is truncated and reported in ``diverged``; the others are
+        unaffected (their step is recomputed from the same state).
+        """
+        task = self.task
+        array = check_actions(actions, (self.batch_size, task.n_segments))
+        if self.finished.any():
+            finished = np.flatnonzero(self.finished).tolist()
+            raise RuntimeError(
+                f"the episodes of environment(s) {finished} have ended or never started: reset them before stepping"
+            )
+        constrained = self.actuation.constrain(torch.from_numpy(array))
+        wall = self.config.t_bottom + self.actuation.profile(constrained)
+        diverged = np.zeros(self.batch_size, dtype=bool)
+        while True:
+            parked = torch.from_numpy(diverged).to(wall.device)[:, None]
+            self.solver.set_bottom_temperature(torch.where(parked, self.config.t_bottom, wall))
+            try:
+                self.solver.advance(task.action_duration)
+                break
+            except SimulationDiverged as error:
+                logger.warning("%s; truncating the episode(s) of environment(s) %s", error, error.env_indices)
+                diverged[error.env_indices] = True
+                # the solver kept the state from before the advance: park the diverged environments on the
+                # baseline so the batch can be recomputed (they are reset before they step again)
+                self.solver.reset_envs(error.env_indices, self.baseline)
+        self.previous_actions = torch.where(parked, self.previous_actions, constrained)
+        self.elapsed_steps += 1
+        measured = self._measure()
+        measured.observation = self.observe()
+        healthy = ~diverged
+        for name in ("observation", "nusselt", "local_nusselt", "rolls"):
+            getattr(self._last, name)[healthy] = getattr(measured, name)[healthy]
+        truncated = diverged | (self.elapsed_steps >= task.episode_length)
+        self.finished |= truncated
+        last = self._last
+        return BatchStep(
+            last.observation.copy(), last.nusselt.copy(), last.local_nusselt.copy(), last.rolls.copy(), truncated, diverged
+        )
+
+    # ----------------------------------------------------------------------------------------------
+    def observe(self) -> np.ndarray:
+        """Observations of every environment, ``(B, C, h, w)`` float32 (see the module docstring)."""
+        state, config, factor = self.solver.state, self.config, self.task.observation_downsample
+        temperature = (state.temperature - 0.5 * (config.t_bottom + config.t_top)) / config.delta_t
+        u = 0.5 * (state.u + torch.roll(state.u, -1, dims=-1))
+        v = 0.5 * (state.v[:, 1:] + state.v[:, :-1])
+        fields = torch.stack((temperature, u, v), dim=1)
+        if factor > 1:
+            fields = F.avg_pool2d(fields, factor)
+        if self.task.previous_action_channel:
+            columns = self.previous_actions @ self._column_segments.T
+            fields = torch.cat((fields, columns[:, None, None, :].expand(-1, 1, fields.shape[-2], -1)), dim=1)
+        return fields.to(torch.float32).cpu().numpy()
+
+    def _measure(self) -> BatchStep:
+        state = self.solver.state
+        values = nusselt(state, self.config).double().cpu().numpy()
+        local = local_nusselt(state, self.config, self.task.n_segments, self.task.local_nusselt_wall)
+        empty = np.zeros(self.batch_size, dtype=bool)
+        return BatchStep(np.empty(0, np.float32), values, local.double().cpu().numpy(), roll_count(state), empty, empty)
+
+    def _shifted_baseline(self, shifts: list[int]) -> FlowState:
+        def roll(tensor: Tensor) -> Tensor:
+            if tensor.dim() == 1:  # the time
+                return tensor.expand(len(shifts)).clone()
+            return torch.stack([torch.roll(tensor[0], shift, dims=-1) for shift in shifts])
+
+        return self.baseline.map(roll)
+
+    def info(self, index: int, step: BatchStep | None = None) -> dict:
+        """The info dict of environment ``index`` (after ``step``, or after a reset)."""
+        source = step or self._last
+        return {
+            "nusselt": float(source.nusselt[index]),
+            "nusselt_depth": float(source.nusselt[index] * self.config.ly / HALF_HEIGHT),
+            "local_nusselt": source.local_nusselt[index].copy(),
+            "time": float(self.elapsed_steps[index] * self.task.action_duration),
+            "rolls": int(source.rolls[index]),
+            "simulation_diverged": bool(step is not None and step.diverged[index]),
+        }
+
+    def flow_state(self, index: int) -> FlowState:
+        """A copy of environment ``index``'s flow state (one environment)."""
+        return self.solver.state.map(lambda t: t[index : index + 1].clone())
+
+
+__all__ = ["BatchStep", "ConvectionBatch", "check_actions"]

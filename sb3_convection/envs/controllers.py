@@ -1,0 +1,186 @@
+"""Classical controllers and one evaluation loop for them and for learned policies.
+
+Every controller has SB3's ``predict(observation, state, episode_start, deterministic)`` interface, so
+:func:`evaluate_controller` runs them and trained SB3 models (recurrent ones included) the same way.
+The controllers read only the observation (layout in :mod:`sb3_convection.envs.batch`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+
+class Predictor(Protocol):
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+class ZeroController:
+    """No actuation: the uncontrolled flow.
+
+    :param n_segments: actions per step.
+    """
+
+    def __init__(self, n_segments: int) -> None:
+        self.n_segments = n_segments
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
+        return np.zeros(self.n_segments, dtype=np.float32), state
+
+
+class RandomController:
+    """Independent uniform actions in [-1, 1] every step.
+
+    :param n_segments: actions per step.
+    :param seed: seed of its generator.
+    """
+
+    def __init__(self, n_segments: int, seed: int | None = None) -> None:
+        self.n_segments = n_segments
+        self.rng = np.random.default_rng(seed)
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
+        return self.rng.uniform(-1.0, 1.0, self.n_segments).astype(np.float32), state
+
+
+class SinusoidalController:
+    """A fixed pattern ``a_j = amplitude sin(2 pi k (j + 1/2) / N + phase)``, held for the whole episode.
+
+    :param n_segments: actions per step.
+    :param wavenumber: periods ``k`` along the wall (2 for a pattern commensurate with 4 rolls).
+    :param amplitude: of the pattern (the cap of 0.75 applies afterwards).
+    :param phase: in radians.
+    """
+
+    def __init__(self, n_segments: int, wavenumber: int = 2, amplitude: float = 0.75, phase: float = 0.0) -> None:
+        centres = (np.arange(n_segments) + 0.5) / n_segments
+        self.action = (amplitude * np.sin(2 * math.pi * wavenumber * centres + phase)).astype(np.float32)
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
+        return self.action.copy(), state
+
+
+class PDController:
+    """Proportional-derivative feedback on the local temperature above each segment.
+
+    The sensed signal of segment ``j`` is the temperature anomaly ``T'_j`` (its mean over the segment's
+    observation columns at one height, minus the mean over the wall) and the action
+    ``a_j = -(k_p T'_j + k_d dT'_j/dt)``: warm rising plumes get a cooler wall below them, cold descending
+    ones a warmer wall, which opposes the rolls and lowers Nu (negative gains raise it). The derivative
+    is a backward difference over one action period; it is zero on an episode's first step.
+
+    :param n_segments: actions per step.
+    :param proportional_gain: ``k_p`` (per unit of normalised temperature).
+    :param derivative_gain: ``k_d`` (per unit of normalised temperature per time unit).
+    :param sensing_height: height of the sensed row as a fraction of the depth (0 = bottom wall).
+    :param action_duration: time units per step, for the derivative.
+    """
+
+    def __init__(
+        self,
+        n_segments: int,
+        proportional_gain: float = 4.0,
+        derivative_gain: float = 0.0,
+        sensing_height: float = 0.25,
+        action_duration: float = 1.5,
+    ) -> None:
+        if not 0.0 <= sensing_height <= 1.0:
+            raise ValueError(f"sensing_height must be in [0, 1], got {sensing_height}")
+        self.n_segments = n_segments
+        self.proportional_gain = proportional_gain
+        self.derivative_gain = derivative_gain
+        self.sensing_height = sensing_height
+        self.action_duration = action_duration
+
+    def sensed_anomaly(self, observation: np.ndarray) -> np.ndarray:
+        """``T'_j`` of one observation ``(C, h, w)``, ``(N,)``."""
+        temperature = observation[0]
+        row = min(int(self.sensing_height * temperature.shape[0]), temperature.shape[0] - 1)
+        columns = temperature[row]
+        owner = np.floor((np.arange(len(columns)) + 0.5) * self.n_segments / len(columns)).astype(int)
+        local = np.bincount(owner, weights=columns, minlength=self.n_segments) / np.bincount(owner, minlength=self.n_segments)
+        return local - local.mean()
+
+    def predict(
+        self, observation: np.ndarray, state: np.ndarray | None = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``state`` is the previous step's sensed anomaly (``None`` or an episode start resets it)."""
+        anomaly = self.sensed_anomaly(observation)
+        starting = state is None or (episode_start is not None and bool(np.asarray(episode_start).any()))
+        rate = np.zeros_like(anomaly) if starting else (anomaly - state) / self.action_duration
+        action = -(self.proportional_gain * anomaly + self.derivative_gain * rate)
+        return np.clip(action, -1.0, 1.0).astype(np.float32), anomaly
+
+
+def evaluate_controller(
+    env: gym.Env, controller: Predictor, n_episodes: int = 1, seed: int | None = None, deterministic: bool = True
+) -> dict[str, Any]:
+    """Run ``n_episodes`` of a single-agent environment under ``controller`` and summarise them.
+
+    ``controller`` is anything with SB3's ``predict`` (a controller of this module or a trained model);
+    its recurrent state is carried through the episode and reset at its start, as in SB3's
+    ``evaluate_policy``.
+
+    :param env: a single-agent environment of this package (``gym.make("sb3_convection/RBC-v0")``).
+    :param controller: the policy.
+    :param n_episodes: episodes to run.
+    :param seed: seed of the first reset (episode ``i`` uses ``seed + i``).
+    :param deterministic: passed to ``predict``.
+    :return: per-episode records (``return``, ``mean_nusselt`` and ``final_nusselt`` in the paper's
+        normalisation, ``mean_nusselt_depth``, ``final_rolls``, ``diverged``, ``length`` and the series
+        ``nusselt``, ``nusselt_depth``, ``local_nusselt``, ``time``, ``actions``, ``rewards``) and the means
+        of the first four over the episodes.
+    """
+    episodes = []
+    for episode in range(n_episodes):
+        observation, info = env.reset(seed=None if seed is None else seed + episode)
+        state, episode_start = None, np.ones(1, dtype=bool)
+        record: dict[str, list] = {
+            key: [] for key in ("nusselt", "nusselt_depth", "local_nusselt", "time", "actions", "rewards")
+        }
+        diverged, done = False, False
+        while not done:
+            action, state = controller.predict(
+                observation, state=state, episode_start=episode_start, deterministic=deterministic
+            )
+            episode_start = np.zeros(1, dtype=bool)
+            observation, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            diverged = diverged or info["simulation_diverged"]
+            for key in ("nusselt", "nusselt_depth", "local_nusselt", "time"):
+                record[key].append(info[key])
+            record["actions"].append(np.asarray(action, dtype=np.float64))
+            record["rewards"].append(reward)
+        nusselt = np.asarray(record["nusselt"])
+        episodes.append(
+            {
+                "return": float(np.sum(record["rewards"])),
+                "mean_nusselt": float(nusselt.mean()),
+                "final_nusselt": float(nusselt[-1]),
+                "mean_nusselt_depth": float(np.mean(record["nusselt_depth"])),
+                "final_rolls": int(info["rolls"]),
+                "diverged": bool(diverged),
+                "length": len(nusselt),
+                **{key: np.asarray(values).tolist() for key, values in record.items()},
+            }
+        )
+    summary = {
+        key: float(np.mean([e[key] for e in episodes]))
+        for key in ("return", "mean_nusselt", "final_nusselt", "mean_nusselt_depth")
+    }
+    return {**summary, "n_episodes": n_episodes, "episodes": episodes}

@@ -1,0 +1,139 @@
+"""The parameters of the control task, shared by the single-agent, batched and multi-agent environments."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+
+from sb3_convection.physics import RBCConfig, SchemeConfig
+
+Tensor = torch.Tensor
+
+Objective = Literal["minimise", "maximise"]
+
+
+@dataclass(frozen=True)
+class ConvectionTask:
+    """Every parameter of a convection-control environment, with the paper's defaults (sections 2-3).
+
+    The environments take these as keyword arguments (``gym.make("sb3_convection/RBC-v0", n_segments=5)``);
+    an unknown keyword is an error that names it.
+
+    :param nx: solver cells in x.
+    :param ny: solver cells in y.
+    :param ra: Rayleigh number on the half-height.
+    :param pr: Prandtl number.
+    :param lx: channel length (periodic).
+    :param ly: channel depth.
+    :param n_segments: actuated bottom-wall segments ``N`` (one action each; one agent each in the
+        multi-agent env).
+    :param action_duration: simulated time units per action (the actuation is held over it).
+    :param episode_length: actions per episode; the episode is then truncated (a time limit, not a
+        terminal state).
+    :param objective: ``"minimise"`` (the paper) or ``"maximise"`` the Nusselt number.
+    :param n_shift: reward offset ``n_shift`` of eq. 11.
+    :param reward_scale: ``m`` of eq. 11.
+    :param local_weight: ``beta`` of eq. 11, the weight of a segment's local Nu in its reward. The
+        single-agent reward ignores it (it has no per-segment reward); the multi-agent default is 0.0015.
+    :param local_nusselt_wall: the wall(s) over which the local Nu of a segment is taken: ``"both"``
+        (the segment's x-range on both walls, as eq. 4 locally), ``"bottom"`` or ``"top"``.
+    :param amplitude_cap: ``C`` of eq. 10.
+    :param smoothing_fraction: width of the Hermite transitions as a fraction of a segment.
+    :param action_scale: wall temperature per unit of action (1:1 by default).
+    :param previous_action_channel: add the observation channel holding the previous action.
+    :param observation_downsample: averaging factor from the solver grid to the observation.
+    :param random_shift: start each episode from the baseline shifted by a random whole number of cells
+        in x (periodic), drawn from the environment's seeded generator.
+    :param scheme: solver time scheme (``"ab2cn"``, ``"paper"``).
+    :param dtype: solver precision, ``"float32"`` or ``"float64"``.
+    :param device: torch device of the solver.
+    :param compile: compile the solver step with ``torch.compile`` (about 10 s of warm-up, then 2-3x faster).
+    :param baseline: path of a state file (:meth:`FlowState.save`) to start episodes from; by default the
+        shipped uncontrolled state of the grid, or a spin-up cached on first use for other parameters.
+    """
+
+    nx: int = 96
+    ny: int = 64
+    ra: float = 1e4
+    pr: float = 0.71
+    lx: float = 2 * math.pi
+    ly: float = 2.0
+    n_segments: int = 10
+    action_duration: float = 1.5
+    episode_length: int = 200
+    objective: Objective = "minimise"
+    n_shift: float = 2.67
+    reward_scale: float = 1.0
+    local_weight: float = 0.0
+    local_nusselt_wall: str = "both"
+    amplitude_cap: float = 0.75
+    smoothing_fraction: float = 0.1
+    action_scale: float = 1.0
+    previous_action_channel: bool = True
+    observation_downsample: int = 2
+    random_shift: bool = False
+    scheme: str = "ab2cn"
+    dtype: str = "float32"
+    device: str = "cpu"
+    compile: bool = True
+    baseline: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.objective not in ("minimise", "maximise"):
+            raise ValueError(f"objective must be 'minimise' or 'maximise', got {self.objective!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        if self.local_nusselt_wall not in ("both", "bottom", "top"):
+            raise ValueError(f"local_nusselt_wall must be 'both', 'bottom' or 'top', got {self.local_nusselt_wall!r}")
+        if self.n_segments < 1 or self.episode_length < 1:
+            raise ValueError("n_segments and episode_length must be positive")
+        if not (math.isfinite(self.action_duration) and self.action_duration > 0):
+            raise ValueError(f"action_duration must be positive, got {self.action_duration}")
+        factor = self.observation_downsample
+        if factor < 1 or self.nx % factor or self.ny % factor:
+            raise ValueError(f"observation_downsample={factor} must divide nx={self.nx} and ny={self.ny}")
+        if not 0.0 <= self.local_weight <= 1.0:
+            raise ValueError(f"local_weight must be in [0, 1], got {self.local_weight}")
+        SchemeConfig.preset(self.scheme)  # raises on an unknown scheme
+
+    @classmethod
+    def from_kwargs(cls, defaults: dict[str, Any] | None = None, **kwargs: Any) -> ConvectionTask:
+        """A task from keyword arguments over ``defaults``; unknown keys raise a ``ValueError`` naming them."""
+        merged = {**(defaults or {}), **kwargs}
+        known = {field.name for field in dataclasses.fields(cls)}
+        unknown = sorted(set(merged) - known)
+        if unknown:
+            raise ValueError(f"unknown environment parameter(s) {unknown}; known parameters: {sorted(known)}")
+        return cls(**merged)
+
+    @property
+    def physics(self) -> RBCConfig:
+        return RBCConfig(lx=self.lx, ly=self.ly, nx=self.nx, ny=self.ny, ra=self.ra, pr=self.pr)
+
+    @property
+    def torch_dtype(self) -> torch.dtype:
+        return getattr(torch, self.dtype)
+
+    @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        channels = 4 if self.previous_action_channel else 3
+        factor = self.observation_downsample
+        return channels, self.ny // factor, self.nx // factor
+
+    def reward(self, nusselt: Tensor, local_nusselt: Tensor | None = None) -> Tensor:
+        """Eq. 11: ``m [n_shift - (1 - beta) Nu - beta Nu_loc]`` (sign reversed to maximise Nu).
+
+        :param nusselt: ``(B,)``, paper normalisation.
+        :param local_nusselt: ``(B, N)``; with it the reward is per segment, ``(B, N)``, else ``(B,)`` with
+            ``beta = 0``.
+        """
+        if local_nusselt is None:
+            heat = nusselt
+        else:
+            heat = (1 - self.local_weight) * nusselt[:, None] + self.local_weight * local_nusselt
+        sign = 1.0 if self.objective == "minimise" else -1.0
+        return sign * self.reward_scale * (self.n_shift - heat)
