@@ -27,6 +27,7 @@ demo: install
 
 bench: install
 	$(PYTHON) benchmarks/solver_speed.py
+	$(PYTHON) benchmarks/env_speed.py
 
 baseline: install
 	$(PYTHON) -m sb3_convection.physics.baseline

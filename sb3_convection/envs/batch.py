@@ -46,10 +46,7 @@ def check_actions(actions: np.ndarray | Tensor, expected_shape: tuple[int, ...])
     """The actions as float64, or a ``ValueError`` for a wrong shape or a non-finite value."""
     array = np.asarray(actions.detach().cpu() if isinstance(actions, Tensor) else actions, dtype=np.float64)
     if array.shape != expected_shape:
-        if array.size == int(np.prod(expected_shape)):
-            array = array.reshape(expected_shape)  # e.g. (B, N, 1) from agents with one action each
-        else:
-            raise ValueError(f"actions must have shape {expected_shape}, got {array.shape}")
+        raise ValueError(f"actions must have shape {expected_shape}, got {array.shape}")
     if not np.isfinite(array).all():
         raise ValueError(f"actions must be finite, got NaN or inf in {array.tolist()}")
     return array
@@ -112,6 +109,7 @@ class ConvectionBatch:
         self._column_segments = F.one_hot(owner, task.n_segments).to(dtype=dtype, device=task.device)
         self.previous_actions = torch.zeros(batch_size, task.n_segments, dtype=dtype, device=task.device)
         self.elapsed_steps = np.zeros(batch_size, dtype=np.int64)
+        self.last_advance_steps = 0  # solver steps of the last action period (the most over the batch)
         self.finished = np.ones(batch_size, dtype=bool)  # no episode has started yet
         self.solver.reset(self.baseline)
         self._last = self._measure()
@@ -157,7 +155,7 @@ class ConvectionBatch:
             parked = torch.from_numpy(diverged).to(wall.device)[:, None]
             self.solver.set_bottom_temperature(torch.where(parked, self.config.t_bottom, wall))
             try:
-                self.solver.advance(task.action_duration)
+                self.last_advance_steps = self.solver.advance(task.action_duration)
                 break
             except SimulationDiverged as error:
                 logger.warning("%s; truncating the episode(s) of environment(s) %s", error, error.env_indices)

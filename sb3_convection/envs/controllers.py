@@ -82,7 +82,8 @@ class PDController:
     observation columns at one height, minus the mean over the wall) and the action
     ``a_j = -(k_p T'_j + k_d dT'_j/dt)``: warm rising plumes get a cooler wall below them, cold descending
     ones a warmer wall, which opposes the rolls and lowers Nu (negative gains raise it). The derivative
-    is a backward difference over one action period; it is zero on an episode's first step.
+    is a backward difference over one action period; it is zero on an episode's first step. The
+    defaults lower Nu by about 13 % within 45 time units on the 48x32 grid (``tests/test_envs_controllers.py``).
 
     :param n_segments: actions per step.
     :param proportional_gain: ``k_p`` (per unit of normalised temperature).
@@ -94,9 +95,9 @@ class PDController:
     def __init__(
         self,
         n_segments: int,
-        proportional_gain: float = 4.0,
+        proportional_gain: float = 8.0,
         derivative_gain: float = 0.0,
-        sensing_height: float = 0.25,
+        sensing_height: float = 0.5,
         action_duration: float = 1.5,
     ) -> None:
         if not 0.0 <= sensing_height <= 1.0:
