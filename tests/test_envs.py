@@ -141,10 +141,10 @@ def run_separately(n_envs: int, seed: int, actions: list[np.ndarray], **kwargs) 
     records = []
     for index in range(n_envs):
         env = small_env(**kwargs)
-        observation, _ = env.reset(seed=seed + index)
+        env.reset(seed=seed + index)
         steps = []
         for action in actions:
-            next_observation, reward, terminated, truncated, info = env.step(action[index])
+            next_observation, reward, terminated, truncated, _ = env.step(action[index])
             if terminated or truncated:
                 terminal, (next_observation, _) = next_observation, env.reset()
             else:

@@ -37,7 +37,7 @@ def test_pd_controller_sign_and_derivative():
     controller = PDController(10, proportional_gain=1.0, derivative_gain=1.5, action_duration=1.5)
     observation = np.zeros((4, 16, 24), dtype=np.float32)
     observation[0, 8, :3] = 0.3  # a warm plume above segment 0 at mid-height
-    action, state = controller.predict(observation, episode_start=np.ones(1, dtype=bool))
+    action, _ = controller.predict(observation, episode_start=np.ones(1, dtype=bool))
     anomaly = controller.sensed_anomaly(observation)
     assert action[0] < 0 and np.allclose(action, -anomaly)  # no derivative on the first step
     action, _ = controller.predict(observation, state=np.zeros(10), episode_start=np.zeros(1, dtype=bool))

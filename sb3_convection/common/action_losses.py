@@ -1,0 +1,83 @@
+r"""Auxiliary actor losses on the raw actions ``a in [-1, 1]^N`` of the wall segments (paper, eqs. 16-19).
+
+* zero mean ``<abar^2>``, ``abar = mean_j a_j``: a residual net heat input before the projection of eq. 9;
+* spatial smoothness ``<(a_{j+1} - a_j)^2>`` over neighbouring segments, **with the periodic wrap**
+  ``(a_0 - a_{N-1})`` included, since the wall is periodic and segment N-1 touches segment 0;
+* temporal smoothness ``<(a_j^t - a_j^{t-1})^2>`` between the policy's actions at consecutive steps
+  (CAPS, Mysore et al. 2021);
+* energy ``<a_j^2>``, which keeps the tanh output away from saturation.
+
+Each is a mean over everything but the segment axis, so the weights do not depend on batch shapes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+Tensor = torch.Tensor
+
+
+def zero_mean_loss(actions: Tensor) -> Tensor:
+    return actions.mean(dim=-1).square().mean()
+
+
+def spatial_smoothness_loss(actions: Tensor, periodic: bool = True) -> Tensor:
+    neighbours = torch.roll(actions, -1, dims=-1) if periodic else actions[..., 1:]
+    own = actions if periodic else actions[..., :-1]
+    return (neighbours - own).square().mean()
+
+
+def temporal_smoothness_loss(actions: Tensor, previous_actions: Tensor, mask: Tensor | None = None) -> Tensor:
+    """``mask`` (broadcastable to the pairs without the segment axis) drops pairs that straddle an episode start."""
+    squared = (actions - previous_actions).square().mean(dim=-1)
+    if mask is None:
+        return squared.mean()
+    mask = mask.to(squared.dtype).expand_as(squared)
+    return (squared * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def energy_loss(actions: Tensor) -> Tensor:
+    return actions.square().mean()
+
+
+@dataclass(frozen=True)
+class ActionPenalties:
+    """Weights of the four auxiliary losses (the paper's TD3 values by default, Table 2).
+
+    :param zero_mean: weight of the zero-mean loss.
+    :param spatial_smoothness: weight of the spatial smoothness loss.
+    :param temporal_smoothness: weight of the temporal smoothness loss.
+    :param energy: weight of the energy loss.
+    :param periodic: include the wrap-around pair in the spatial loss.
+    """
+
+    zero_mean: float = 2.0
+    spatial_smoothness: float = 0.02
+    temporal_smoothness: float = 0.025
+    energy: float = 0.1
+    periodic: bool = True
+
+    def __call__(
+        self, actions: Tensor, previous_actions: Tensor | None = None, mask: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
+        """The weighted sum and each unweighted loss (for logging).
+
+        :param actions: ``(..., N)``.
+        :param previous_actions: the policy's actions at the neighbouring steps, paired element by element
+            with ``actions`` (the term is symmetric); without them the temporal term is left out.
+        :param mask: see :func:`temporal_smoothness_loss`.
+        """
+        losses = {
+            "zero_mean": zero_mean_loss(actions),
+            "spatial_smoothness": spatial_smoothness_loss(actions, self.periodic),
+            "energy": energy_loss(actions),
+        }
+        if previous_actions is not None:
+            losses["temporal_smoothness"] = temporal_smoothness_loss(actions, previous_actions, mask)
+        total = sum(getattr(self, name) * value for name, value in losses.items())
+        return total, {name: float(value.detach()) for name, value in losses.items()}
+
+
+__all__ = ["ActionPenalties", "energy_loss", "spatial_smoothness_loss", "temporal_smoothness_loss", "zero_mean_loss"]

@@ -1,0 +1,118 @@
+"""Feature extractors and the recurrent core for flow observations ``(C, H, W)``.
+
+The convolutional stack is the paper's (section 3.1, DESIGN.md section 4): four 3x3 convolutions with
+stride 2 and padding 1, each followed by LeakyReLU, with 32, 64, 128 and 128 channels, which reduce the
+4 x 32 x 48 observation to 128 x 2 x 3 = 768 features. The extractors subclass SB3's
+``BaseFeaturesExtractor``, so stock SB3 algorithms use them too::
+
+    TD3("CnnPolicy", env, policy_kwargs={"features_extractor_class": FlowCnnExtractor})
+
+Flow observations are float fields, not uint8 images: SB3 does not rescale them (its ``is_image_space``
+is false for float32), and nothing here does either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+Tensor = torch.Tensor
+
+PAPER_CHANNELS = (32, 64, 128, 128)
+
+
+def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
+    """The paper's strided convolutions: ``[Conv3x3 stride 2 pad 1, LeakyReLU]`` per entry of ``channels``."""
+    layers: list[nn.Module] = []
+    for out_channels in channels:
+        layers += [nn.Conv2d(in_channels, out_channels, kernel_size=3, stride=2, padding=1), nn.LeakyReLU()]
+        in_channels = out_channels
+    return nn.Sequential(*layers, nn.Flatten())
+
+
+def flattened_size(module: nn.Module, observation_space: gym.spaces.Box) -> int:
+    with torch.no_grad():
+        return int(module(torch.zeros(1, *observation_space.shape)).shape[1])
+
+
+class ConvEncoder(BaseFeaturesExtractor):
+    """The convolutional stack alone, flattened (768 features on a 32 x 48 observation).
+
+    :param observation_space: a ``Box`` of shape ``(C, H, W)``.
+    :param channels: output channels of the successive convolutions.
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, channels: Sequence[int] = PAPER_CHANNELS) -> None:
+        if len(observation_space.shape) != 3:
+            raise ValueError(f"a convolutional extractor needs (C, H, W) observations, got shape {observation_space.shape}")
+        convolutions = conv_stack(observation_space.shape[0], channels)
+        super().__init__(observation_space, flattened_size(convolutions, observation_space))
+        self.convolutions = convolutions
+
+    def forward(self, observations: Tensor) -> Tensor:
+        return self.convolutions(observations)
+
+
+class FlowCnnExtractor(BaseFeaturesExtractor):
+    """The paper's TD3 trunk: the convolutional stack, then ``Linear(features_dim)``, LayerNorm and LeakyReLU.
+
+    :param observation_space: a ``Box`` of shape ``(C, H, W)``.
+    :param features_dim: width of the linear layer (256 in the paper).
+    :param channels: output channels of the successive convolutions.
+    """
+
+    def __init__(
+        self, observation_space: gym.spaces.Box, features_dim: int = 256, channels: Sequence[int] = PAPER_CHANNELS
+    ) -> None:
+        super().__init__(observation_space, features_dim)
+        self.encoder = ConvEncoder(observation_space, channels)
+        self.head = nn.Sequential(
+            nn.Linear(self.encoder.features_dim, features_dim), nn.LayerNorm(features_dim), nn.LeakyReLU()
+        )
+
+    def forward(self, observations: Tensor) -> Tensor:
+        return self.head(self.encoder(observations))
+
+
+class GruCore(nn.Module):
+    """``Linear(features -> hidden)`` then a one-layer GRU, run over time with resets at episode starts.
+
+    :param features_dim: input features per step.
+    :param hidden_size: GRU width (64 in the paper).
+    """
+
+    def __init__(self, features_dim: int, hidden_size: int = 64) -> None:
+        super().__init__()
+        self.hidden_size = hidden_size
+        self.projection = nn.Linear(features_dim, hidden_size)
+        self.gru = nn.GRU(hidden_size, hidden_size)
+
+    def forward(self, features: Tensor, hidden: Tensor, episode_starts: Tensor) -> Tensor:
+        """Hidden states after each step, ``(L, B, hidden)``.
+
+        :param features: ``(L, B, features_dim)``.
+        :param hidden: state before the first step, ``(B, hidden)``.
+        :param episode_starts: ``(L, B)``, 1 where a step begins an episode: the state is zeroed before it.
+        """
+        inputs = self.projection(features)
+        keep = 1.0 - episode_starts.to(inputs.dtype)[..., None]
+        if not bool(episode_starts[1:].any()):
+            # no reset inside the window: one cuDNN/MKL call for the whole sequence
+            outputs, _ = self.gru(inputs, (keep[0] * hidden)[None])
+            return outputs
+        outputs = []
+        for step in range(inputs.shape[0]):
+            hidden = self.gru(inputs[step : step + 1], (keep[step] * hidden)[None])[1][0]
+            outputs.append(hidden)
+        return torch.stack(outputs)
+
+    def step(self, features: Tensor, hidden: Tensor) -> Tensor:
+        """One step for a batch of independent states: ``features (N, F)``, ``hidden (N, H)`` to ``(N, H)``."""
+        return self.gru(self.projection(features)[None], hidden[None].contiguous())[1][0]
+
+
+__all__ = ["PAPER_CHANNELS", "ConvEncoder", "FlowCnnExtractor", "GruCore", "conv_stack"]
