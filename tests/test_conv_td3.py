@@ -183,3 +183,22 @@ def test_feature_extractor_works_with_stock_td3():
     )
     model.learn(8)
     assert isinstance(model.actor.features_extractor, FlowCnnExtractor)
+
+
+def test_window_features_reuse_the_following_observation_only_where_it_is_the_next_one():
+    env = make_convection_vec_env("sb3_convection/RBCSmall-v0", n_envs=1, episode_length=3, **SMALL)
+    model = ConvTD3("CnnGruPolicy", env, learning_starts=16, buffer_size=100, seed=0)
+    model.learn(20)
+    data = model.replay_buffer.sample_sequences(32, 16)
+    assert data.episode_starts[1:].any()  # some windows hold an episode end
+    with torch.no_grad():
+        features, next_features = model._window_features(model.critic_target, data)
+        assert torch.allclose(next_features, model.critic_target.encode(data.next_observations), atol=1e-6)
+        assert torch.allclose(features, model.critic_target.encode(data.observations))
+
+
+def test_the_paper_task_in_a_batched_vec_env_of_sixteen():
+    env = make_convection_vec_env("sb3_convection/RBC-v0", n_envs=16, compile=False)
+    model = ConvTD3("CnnPolicy", env, buffer_size=1000, learning_starts=16, batch_size=16)
+    model.learn(32)
+    assert model.num_timesteps == 32 and model.replay_buffer.observations.shape[1:] == (16, 4, 32, 48)

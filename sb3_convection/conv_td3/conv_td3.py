@@ -35,8 +35,16 @@ from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from torch import nn
 
 from sb3_convection.common.action_losses import ActionPenalties
-from sb3_convection.common.buffers import SequenceReplayBuffer
-from sb3_convection.conv_td3.policies import CnnGruPolicy, CnnPolicy, MlpGruPolicy, MlpPolicy, RecurrentTD3Policy
+from sb3_convection.common.buffers import SequenceReplayBuffer, SequenceSamples
+from sb3_convection.conv_td3.policies import (
+    CnnGruPolicy,
+    CnnPolicy,
+    MlpGruPolicy,
+    MlpPolicy,
+    RecurrentActor,
+    RecurrentCritic,
+    RecurrentTD3Policy,
+)
 
 Tensor = torch.Tensor
 SelfConvTD3 = TypeVar("SelfConvTD3", bound="ConvTD3")
@@ -279,17 +287,40 @@ class ConvTD3(TD3):
             logs.update(actor_logs)
         return logs
 
+    @staticmethod
+    def _window_features(network: RecurrentActor | RecurrentCritic, data: SequenceSamples) -> tuple[Tensor, Tensor]:
+        """Features of a window's observations and of its next observations, ``(L, B, F)`` each.
+
+        A next observation is the following step's observation unless an episode ended in between, so
+        only the window's last step and those episode ends go through the extractor again (the
+        convolutions are most of an update's cost).
+        """
+        features = network.encode(data.observations)
+        fresh = torch.zeros_like(data.episode_starts, dtype=torch.bool)
+        fresh[-1] = True
+        fresh[:-1] = data.episode_starts[1:] > 0
+        next_features = torch.empty_like(features)
+        next_features[:-1] = features[1:]
+        next_features[fresh] = network.encode(data.next_observations[fresh])
+        return features, next_features
+
     def _train_on_windows(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample_sequences(batch_size, self.sequence_length, env=self._vec_normalize_env)
         observations, starts, burn = data.observations, data.episode_starts, self.burn_in
         with torch.no_grad():
-            _, target_actor_states = self.actor_target.forward_sequence(observations, data.actor_states, starts)
-            target_critic_states = self.critic_target.encode_sequence(observations, data.critic_states, starts)
-            # one more step on each next observation, from the state after the step it follows
-            next_observations = data.next_observations.flatten(0, 1)
-            next_actions, _ = self.actor_target(next_observations, target_actor_states.flatten(0, 1))
-            next_actions = self._smoothed_target_actions(next_actions)
-            next_critic_states = self.critic_target.encode_step(next_observations, target_critic_states.flatten(0, 1))
+            # the targets run over the window from the stored states, then one step further on each next
+            # observation from the state after the step it follows
+            actor_features, next_actor_features = self._window_features(self.actor_target, data)
+            target_actor_states = self.actor_target.core(actor_features, data.actor_states, starts)
+            next_actor_states = self.actor_target.core.step(
+                next_actor_features.flatten(0, 1), target_actor_states.flatten(0, 1)
+            )
+            next_actions = self._smoothed_target_actions(self.actor_target.mu(next_actor_states))
+            critic_features, next_critic_features = self._window_features(self.critic_target, data)
+            target_critic_states = self.critic_target.core(critic_features, data.critic_states, starts)
+            next_critic_states = self.critic_target.core.step(
+                next_critic_features.flatten(0, 1), target_critic_states.flatten(0, 1)
+            )
             next_q = torch.cat(self.critic_target(next_critic_states, next_actions), dim=1).amin(dim=1, keepdim=True)
             target_q = data.rewards[burn:] + (1 - data.dones[burn:]) * self.gamma * next_q.view_as(data.rewards)[burn:]
             critic_start = data.critic_states

@@ -73,10 +73,11 @@ class CnnPolicy(TD3Policy):
         )
 
 
-def flatten_time(observations: Tensor) -> tuple[Tensor, int, int]:
-    """``(L, B, *shape)`` to ``(L * B, *shape)``, with ``L`` and ``B``."""
-    length, batch = observations.shape[:2]
-    return observations.reshape(length * batch, *observations.shape[2:]), length, batch
+def encode(model: BaseModel, observations: Tensor) -> Tensor:
+    """``model``'s extractor applied to observations with any leading dimensions (time, batch)."""
+    leading = observations.shape[: observations.dim() - len(model.observation_space.shape)]
+    flat = observations.reshape(-1, *model.observation_space.shape)
+    return model.extract_features(flat, model.features_extractor).view(*leading, -1)
 
 
 class RecurrentActor(BasePolicy):
@@ -130,11 +131,13 @@ class RecurrentActor(BasePolicy):
         )
         return data
 
+    def encode(self, observations: Tensor) -> Tensor:
+        """Features ``(..., features_dim)`` of observations ``(..., *obs)`` (any leading dimensions)."""
+        return encode(self, observations)
+
     def forward_sequence(self, observations: Tensor, hidden: Tensor, episode_starts: Tensor) -> tuple[Tensor, Tensor]:
         """Actions ``(L, B, A)`` and states after each step ``(L, B, H)`` over a window ``(L, B, *obs)``."""
-        flat, length, batch = flatten_time(observations)
-        features = self.extract_features(flat, self.features_extractor).view(length, batch, -1)
-        states = self.core(features, hidden, episode_starts)
+        states = self.core(self.encode(observations), hidden, episode_starts)
         return self.mu(states), states
 
     def forward(self, observations: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
@@ -185,11 +188,13 @@ class RecurrentCritic(BaseModel):
             nn.Sequential(*create_mlp(hidden_size + action_dim, 1, net_arch, activation_fn)) for _ in range(n_critics)
         )
 
+    def encode(self, observations: Tensor) -> Tensor:
+        """Features ``(..., features_dim)`` of observations ``(..., *obs)`` (any leading dimensions)."""
+        return encode(self, observations)
+
     def encode_sequence(self, observations: Tensor, hidden: Tensor, episode_starts: Tensor) -> Tensor:
         """States after each step ``(L, B, H)`` over a window ``(L, B, *obs)``."""
-        flat, length, batch = flatten_time(observations)
-        features = self.extract_features(flat, self.features_extractor).view(length, batch, -1)
-        return self.core(features, hidden, episode_starts)
+        return self.core(self.encode(observations), hidden, episode_starts)
 
     def encode_step(self, observations: Tensor, hidden: Tensor) -> Tensor:
         """The next states ``(N, H)`` of independent states ``(N, H)`` after observations ``(N, *obs)``."""
