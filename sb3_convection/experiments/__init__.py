@@ -1,1 +1,1 @@
-"""Command-line jobs (demo, and later train / evaluate / report) with their metrics and plots."""
+"""Command-line jobs: the demo, training from RL-zoo style configs, evaluation, with their metrics and plots."""
