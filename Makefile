@@ -28,6 +28,7 @@ demo: install
 bench: install
 	$(PYTHON) benchmarks/solver_speed.py
 	$(PYTHON) benchmarks/env_speed.py
+	$(PYTHON) benchmarks/td3_update_speed.py
 
 baseline: install
 	$(PYTHON) -m sb3_convection.physics.baseline

@@ -5,11 +5,14 @@ import json
 from sb3_convection.experiments.demo import main
 
 
-def test_demo_writes_its_figures_and_numbers(tmp_path):
-    summary = main(["--actions", "2", "--output", str(tmp_path)])
-    assert (tmp_path / "temperature.png").stat().st_size > 10_000
-    assert (tmp_path / "nusselt.png").stat().st_size > 10_000
-    saved = json.loads((tmp_path / "demo.json").read_text())
-    assert saved["time"] == [0.0, 1.5, 3.0]
-    assert abs(saved["nusselt_paper"][-1] - 2.486) < 3e-3  # uncontrolled 4-roll state, paper normalisation
-    assert summary["nusselt_depth"][-1] == 2 * summary["nusselt_paper"][-1]
+def test_demo_trains_evaluates_and_reports(tmp_path):
+    summary = main(["--quick", "--timesteps", "64", "--output", str(tmp_path)])
+    for name in ("nusselt.png", "learning_curve.png", "temperature.png"):
+        assert (tmp_path / name).stat().st_size > 10_000
+    saved = json.loads((tmp_path / "report.json").read_text())
+    assert set(saved["controllers"]) == {"uncontrolled", "PD controller", "ConvTD3"}
+    assert abs(saved["controllers"]["uncontrolled"]["mean_nusselt"] - 2.5464) < 1e-3  # the 48x32 steady state
+    assert saved["controllers"]["uncontrolled"]["change_vs_uncontrolled"] == 0.0
+    assert saved["controllers"]["PD controller"]["mean_nusselt"] < saved["controllers"]["uncontrolled"]["mean_nusselt"]
+    assert summary["timesteps"] == 64 and (tmp_path / "report.md").read_text().startswith("# Demo")
+    assert list((tmp_path / "logs" / "conv_td3").glob("*/monitor.csv"))

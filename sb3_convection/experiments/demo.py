@@ -1,9 +1,14 @@
-"""The main demo job: a short uncontrolled simulation from the shipped baseline state.
+"""The main demo job: a short ConvTD3 training on the small grid, its evaluation, a report and figures.
 
-    python -m sb3_convection.experiments.demo --output demo_output
+    python -m sb3_convection.experiments.demo --output demo_output [--timesteps 3000] [--quick]
 
-Prints the Nusselt number (both normalisations) after every action period, and writes the temperature
-field and the Nu(t) history as PNG files, with the numbers as JSON.
+1. trains ConvTD3 (``CnnPolicy``) on ``sb3_convection/RBCSmall-v0`` (48x32 grid, 50 actions of 1.5 time
+   units per episode) through the training command line (``python -m sb3_convection.train``) with the
+   small-grid section of ``zoo_configs/conv_td3.yml`` and the short schedule of :data:`DEMO_OVERRIDES`;
+2. evaluates the trained policy for one episode beside the uncontrolled flow and the PD controller;
+3. writes ``report.md`` and ``report.json`` (Nu in both normalisations, returns, timings) and the figures
+   ``nusselt.png`` (Nu(t) of the three), ``learning_curve.png`` (episode returns during training) and
+   ``temperature.png`` (the controlled flow at the end of the episode), beside the run folder ``logs/``.
 """
 
 from __future__ import annotations
@@ -12,67 +17,137 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
 import torch
 
-from sb3_convection.experiments.plots import plot_temperature_field, plot_time_series
-from sb3_convection.physics.baseline import load_baseline
-from sb3_convection.physics.config import RBCConfig
-from sb3_convection.physics.diagnostics import kinetic_energy, nusselt, nusselt_depth, roll_count
-from sb3_convection.physics.solver import BoussinesqSolver
+from sb3_convection.conv_td3 import ConvTD3
+from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
+from sb3_convection.experiments import training
+from sb3_convection.experiments.plots import plot_learning_curve, plot_temperature_field, plot_time_series, read_monitor
+
+ENV_ID = "sb3_convection/RBCSmall-v0"
+# a schedule short enough for a laptop CPU: the feed-forward policy, 8 environments in one solver batch,
+# wider early exploration than the paper's 0.1 and two updates per vector step
+DEMO_OVERRIDES: dict[str, Any] = {
+    "policy": "CnnPolicy",
+    "policy_kwargs": None,
+    "n_envs": 8,
+    "learning_starts": 400,
+    "gradient_steps": 2,
+    "noise_std": 0.3,
+    "noise_std_final": 0.05,
+    "noise_decay_episodes": 60,
+}
+QUICK_OVERRIDES: dict[str, Any] = {"n_envs": 2, "learning_starts": 32, "batch_size": 8, "buffer_size": 500}
 
 
-def main(argv: list[str] | None = None) -> dict:
+CONFIG = Path(__file__).resolve().parents[2] / "zoo_configs" / "conv_td3.yml"  # of the source checkout
+
+
+def train_policy(args: argparse.Namespace, env_kwargs: dict[str, Any]) -> Path:
+    overrides = {**DEMO_OVERRIDES, **(QUICK_OVERRIDES if args.quick else {}), "n_timesteps": args.timesteps}
+    argv = ["--algo", "conv_td3", "--env", ENV_ID, "-c", str(args.config), "-f", str(args.output / "logs")]
+    argv += ["--seed", str(args.seed), "--eval-freq", "-1", "--no-progress", "--verbose", "0"]
+    argv += ["-params", *(f"{key}:{value!r}" for key, value in overrides.items())]
+    if env_kwargs:
+        argv += ["--env-kwargs", *(f"{key}:{value!r}" for key, value in env_kwargs.items())]
+    print("python -m sb3_convection.train " + " ".join(argv))
+    run = training.main(argv)
+    assert run is not None
+    return run
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--output", type=Path, default=Path("demo_output"))
-    parser.add_argument("--actions", type=int, default=20, help="action periods of 1.5 time units")
-    parser.add_argument("--scheme", default="ab2cn", choices=["ab2cn", "paper"])
+    parser.add_argument("--timesteps", type=int, default=3000, help="training transitions (60 episodes)")
+    parser.add_argument("--config", type=Path, default=CONFIG)
+    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="a few steps on 8-action episodes, eager solver (tests)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     args.output.mkdir(parents=True, exist_ok=True)
+    env_kwargs: dict[str, Any] = {"compile": False, "episode_length": 8} if args.quick else {}
 
-    config = RBCConfig()
-    solver = BoussinesqSolver(config, 1, args.scheme, dtype=torch.float32, state=load_baseline(config))
-    times, nu_paper, nu_depth = [0.0], [nusselt(solver.state, config).item()], [nusselt_depth(solver.state, config).item()]
-    print(f"uncontrolled RBC, Ra={config.ra:g} (half-height), Pr={config.pr}, {config.nx}x{config.ny}, scheme {args.scheme}")
-    print("    t   Nu(paper, H)   Nu(depth)   rolls")
     start = time.perf_counter()
-    steps = 0
-    for _ in range(args.actions):
-        steps += solver.advance(1.5)
-        times.append(solver.state.time.item())
-        nu_paper.append(nusselt(solver.state, config).item())
-        nu_depth.append(nusselt_depth(solver.state, config).item())
-        print(f"{times[-1]:6.1f}   {nu_paper[-1]:.6f}       {nu_depth[-1]:.6f}    {roll_count(solver.state)[0]}")
-    elapsed = time.perf_counter() - start
-    field = plot_temperature_field(
-        solver.state,
-        config,
-        args.output / "temperature.png",
-        title=f"uncontrolled, t = {times[-1]:.1f}, Nu = {nu_paper[-1]:.4f} (paper)",
-    )
-    history = plot_time_series(
-        times,
-        {"Nu (paper, H: conduction 0.5)": nu_paper},
-        args.output / "nusselt.png",
-        ylabel="Nu",
-        title="uncontrolled Nusselt number",
-    )
-    summary = {
-        "config": config.to_dict(),
-        "scheme": args.scheme,
-        "time": times,
-        "nusselt_paper": nu_paper,
-        "nusselt_depth": nu_depth,
-        "kinetic_energy": kinetic_energy(solver.state).item(),
-        "steps": steps,
-        "wall_seconds": elapsed,
-        "figures": [str(field), str(history)],
+    run = train_policy(args, env_kwargs)
+    training_seconds = time.perf_counter() - start
+    model = ConvTD3.load(run / f"{training.env_folder_name(ENV_ID)}.zip", device="cpu")
+
+    env = RBCEnv(**{**gym.spec(ENV_ID).kwargs, **env_kwargs})
+    n_segments = env.task.n_segments
+    controllers = {"uncontrolled": ZeroController(n_segments), "PD controller": PDController(n_segments), "ConvTD3": model}
+    results = {
+        name: evaluate_controller(env, controller, n_episodes=1, seed=args.seed) for name, controller in controllers.items()
     }
-    (args.output / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"{steps} steps in {elapsed:.2f} s; wrote {field}, {history} and {args.output / 'demo.json'}")
+    final_state = env.flow_state()  # after the ConvTD3 episode, the last one run
+    baseline = results["uncontrolled"]["mean_nusselt"]
+
+    episode = results["ConvTD3"]["episodes"][0]
+    times = [0.0, *episode["time"]]
+    start_nu = env.reset(seed=args.seed)[1]["nusselt"]
+    figures = [
+        plot_time_series(
+            times,
+            {name: [start_nu, *result["episodes"][0]["nusselt"]] for name, result in results.items()},
+            args.output / "nusselt.png",
+            ylabel="Nu (paper normalisation, conduction 0.5)",
+            title=f"{ENV_ID}: one evaluation episode",
+        ),
+        plot_learning_curve(
+            *read_monitor(run / "monitor.csv"), args.output / "learning_curve.png", title="ConvTD3 training episodes"
+        ),
+        plot_temperature_field(
+            final_state,
+            env.config,
+            args.output / "temperature.png",
+            title=f"ConvTD3, t = {times[-1]:.1f}, Nu = {episode['final_nusselt']:.3f}",
+        ),
+    ]
+    summary = {
+        "env_id": ENV_ID,
+        "env_kwargs": env_kwargs,
+        "timesteps": args.timesteps,
+        "overrides": {**DEMO_OVERRIDES, **(QUICK_OVERRIDES if args.quick else {})},
+        "run": str(run),
+        "training_seconds": training_seconds,
+        "threads": torch.get_num_threads(),
+        "controllers": {
+            name: {
+                **{key: result[key] for key in ("mean_nusselt", "final_nusselt", "mean_nusselt_depth", "return")},
+                "change_vs_uncontrolled": result["mean_nusselt"] / baseline - 1,
+            }
+            for name, result in results.items()
+        },
+        "figures": [str(figure) for figure in figures],
+    }
+    (args.output / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
+    report = markdown_report(summary)
+    (args.output / "report.md").write_text(report + "\n")
+    print(report)
     return summary
+
+
+def markdown_report(summary: dict[str, Any]) -> str:
+    lines = [
+        f"# Demo: ConvTD3 on {summary['env_id']}",
+        "",
+        f"{summary['timesteps']} training transitions in {summary['training_seconds']:.0f} s "
+        f"({summary['threads']} torch thread(s)); run folder `{summary['run']}`.",
+        "",
+        "| controller | mean Nu (paper) | final Nu | mean Nu (depth) | return | mean Nu vs uncontrolled |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, row in summary["controllers"].items():
+        lines.append(
+            f"| {name} | {row['mean_nusselt']:.4f} | {row['final_nusselt']:.4f} | {row['mean_nusselt_depth']:.4f} | "
+            f"{row['return']:.2f} | {100 * row['change_vs_uncontrolled']:+.1f} % |"
+        )
+    lines += ["", "Figures: " + ", ".join(f"`{Path(path).name}`" for path in summary["figures"])]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

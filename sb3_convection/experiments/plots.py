@@ -59,3 +59,31 @@ def plot_time_series(
     figure.savefig(path, dpi=120)
     plt.close(figure)
     return path
+
+
+def read_monitor(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Episode returns and lengths from an SB3 ``monitor.csv`` (a JSON comment line, then ``r,l,t`` rows)."""
+    table = np.genfromtxt(path, delimiter=",", names=True, skip_header=1, ndmin=1)
+    return np.asarray(table["r"], dtype=float), np.asarray(table["l"], dtype=int)
+
+
+def plot_learning_curve(returns: np.ndarray, lengths: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """Episode returns against training timesteps (episodes of all environments in the order they ended)."""
+    figure, axis = plt.subplots(figsize=(6.5, 3.6))
+    timesteps = np.cumsum(lengths)
+    axis.plot(timesteps, returns, ".", alpha=0.5, label="episode")
+    window = min(10, len(returns))
+    if window > 1:
+        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+        axis.plot(timesteps[window - 1 :], smooth, label=f"mean of {window}")
+    axis.set_xlabel("timesteps")
+    axis.set_ylabel("episode return")
+    if title:
+        axis.set_title(title)
+    axis.grid(alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
