@@ -48,17 +48,7 @@ def plot_time_series(
     figure, axis = plt.subplots(figsize=(6.5, 3.6))
     for name, values in series.items():
         axis.plot(times, values, label=name)
-    axis.set_xlabel("t (free-fall units)")
-    axis.set_ylabel(ylabel)
-    if title:
-        axis.set_title(title)
-    axis.grid(alpha=0.3)
-    axis.legend()
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return _finish_line_plot(figure, axis, "t (free-fall units)", ylabel, title, path)
 
 
 def read_monitor(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -76,8 +66,12 @@ def plot_learning_curve(returns: np.ndarray, lengths: np.ndarray, path: str | Pa
     if window > 1:
         smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
         axis.plot(timesteps[window - 1 :], smooth, label=f"mean of {window}")
-    axis.set_xlabel("timesteps")
-    axis.set_ylabel("episode return")
+    return _finish_line_plot(figure, axis, "timesteps", "episode return", title, path)
+
+
+def _finish_line_plot(figure: plt.Figure, axis: plt.Axes, xlabel: str, ylabel: str, title: str, path: str | Path) -> Path:
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel(ylabel)
     if title:
         axis.set_title(title)
     axis.grid(alpha=0.3)
