@@ -1,11 +1,16 @@
-"""Training cost of ConvTD3: seconds per gradient step and per environment step of collection.
+"""Training cost of ConvTD3 and MADDPG: seconds per gradient step, and per environment step of collection.
 
-    python benchmarks/td3_update_speed.py [--quick] [--batch-size 64] [--n-envs 1 16] [--output PATH]
+    python benchmarks/td3_update_speed.py [--quick] [--batch-size 64] [--maddpg-batch-size 32] [--n-envs 1 16]
+                                          [--output PATH]
 
 * update: ``ConvTD3.train`` on a replay buffer pre-filled with random transitions of the paper's
   observation shape (4 x 32 x 48, 10 actions), at the paper's batch size (64 transitions; for
   ``CnnGruPolicy`` 64 windows of 16 steps, 4 of them burn-in), policy delay 2 (so half the steps also
   update the actor); the median over rounds of the mean seconds per gradient step;
+* MADDPG update: ``MADDPG.train`` on a replay buffer of random agent blocks of ``rbc_marl_v0``'s shapes
+  (10 agents, 4 x 32 x 15 patches, a 4 x 32 x 48 global state), at the paper's batch size (32 blocks, so
+  320 actor evaluations; for ``CnnGruPolicy`` 32 windows of 16 steps of whole blocks, 4 of them burn-in),
+  policy delay 2; the same statistic;
 * collection: ``ConvTD3.learn`` with every step in the warm-up (no updates) on the batched VecEnv of
   ``sb3_convection/RBC-v0`` (compiled solver), seconds per environment step, and the share of it spent in
   the networks (the recurrent policy runs its actor and critic GRUs at every step).
@@ -30,9 +35,10 @@ from stable_baselines3.common.logger import configure
 import sb3_convection  # noqa: F401  (registers the environments)
 from sb3_convection.common.buffers import SequenceReplayBuffer
 from sb3_convection.conv_td3 import ConvTD3
-from sb3_convection.envs import make_convection_vec_env
+from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.rbc_env import action_space, observation_space
 from sb3_convection.envs.task import ConvectionTask
+from sb3_convection.maddpg import MADDPG
 
 POLICIES = ("CnnPolicy", "CnnGruPolicy")
 
@@ -40,6 +46,7 @@ POLICIES = ("CnnPolicy", "CnnGruPolicy")
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--maddpg-batch-size", type=int, default=32, help="agent blocks (or windows of blocks)")
     parser.add_argument("--gradient-steps", type=int, default=10, help="gradient steps per timed round")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--n-envs", type=int, nargs="+", default=[1, 16], help="VecEnv sizes for the collection timing")
@@ -90,6 +97,37 @@ def time_updates(policy: str, args: argparse.Namespace) -> dict:
     return {"policy": policy, "seconds_per_gradient_step": statistics.median(rounds), "rounds": rounds}
 
 
+def fill_blocks(model: MADDPG, steps: int, rng: np.random.Generator) -> None:
+    buffer = model.replay_buffer
+    rows, flows = buffer.n_envs, buffer.n_flows
+    state_shape = model.policy_kwargs["state_space"].shape
+    for step in range(steps):
+        if isinstance(buffer, SequenceReplayBuffer):
+            hidden = rng.standard_normal((rows, buffer.hidden_size)).astype(np.float32)
+            buffer.set_recurrent_inputs(hidden, np.zeros((rows, 0), np.float32), np.full(rows, float(step % 200 == 0)))
+        states = rng.standard_normal((flows, *state_shape)).astype(np.float32)
+        buffer.set_global_states(states, states)
+        observations = rng.standard_normal((rows, *model.observation_space.shape)).astype(np.float32)
+        buffer.add(
+            observations, observations, rng.uniform(-1, 1, (rows, 1)), rng.standard_normal(rows), np.zeros(rows), [{}] * rows
+        )
+
+
+def time_maddpg_updates(policy: str, args: argparse.Namespace) -> dict:
+    env = make_marl_vec_env(1, compile=False)  # the paper's multi-agent spaces; never stepped
+    batch_size = args.maddpg_batch_size
+    model = MADDPG(policy, env, batch_size=batch_size, buffer_size=2000 * env.num_envs, learning_starts=160, seed=0)
+    model.set_logger(configure(None, []))
+    fill_blocks(model, 1000, np.random.default_rng(0))
+    model.train(gradient_steps=2, batch_size=batch_size)  # warm-up
+    rounds = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        model.train(gradient_steps=args.gradient_steps, batch_size=batch_size)
+        rounds.append((time.perf_counter() - start) / args.gradient_steps)
+    return {"policy": policy, "seconds_per_gradient_step": statistics.median(rounds), "rounds": rounds}
+
+
 def time_collection(policy: str, n_envs: int, args: argparse.Namespace) -> dict:
     env = make_convection_vec_env("sb3_convection/RBC-v0", n_envs=n_envs, seed=0)
     steps = args.collection_steps * n_envs
@@ -131,6 +169,12 @@ def markdown(results: dict) -> str:
             f"| {row['policy']} | {row['n_envs']} | {row['seconds_per_env_step']:.4f} | {100 * row['network_share']:.1f} % |"
             for row in results["collection"]
         ),
+        "",
+        f"MADDPG (10 agents, shared actor, centralised critic), batch size {results['maddpg_batch_size']} agent blocks",
+        "",
+        "| policy | s / gradient step |",
+        "|---|---|",
+        *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in results["maddpg_updates"]),
     ]
     return "\n".join(lines)
 
@@ -146,6 +190,9 @@ def main() -> None:
     collection = [time_collection(policy, n_envs, args) for policy in POLICIES for n_envs in args.n_envs]
     for row in collection:
         print(json.dumps(row))
+    maddpg_updates = [time_maddpg_updates(policy, args) for policy in POLICIES]
+    for row in maddpg_updates:
+        print(json.dumps(row))
     results = {
         "machine": f"{platform.machine()} (cpu)",
         "threads": torch.get_num_threads(),
@@ -155,6 +202,8 @@ def main() -> None:
         "burn_in": 4,
         "updates": updates,
         "collection": collection,
+        "maddpg_batch_size": args.maddpg_batch_size,
+        "maddpg_updates": maddpg_updates,
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(results, indent=2))

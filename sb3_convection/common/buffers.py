@@ -6,6 +6,14 @@ temporal order a recurrent network needs. :class:`SequenceReplayBuffer` keeps SB
 states the networks had *before* the step and whether the step began an episode. It samples windows of
 ``L`` consecutive steps of one environment that never cross the write position, so every window is a
 piece of one recorded stream; windows may contain episode starts, where the networks reset their state.
+
+Multi-agent replay (MADDPG). A multi-agent VecEnv has one row per agent, row ``i`` being agent ``i % N`` of
+flow ``i // N``, so SB3's layout already stores each flow's ``N`` agents side by side at every step.
+:class:`AgentBlockReplayBuffer` adds the flow's global state before and after each step and samples whole
+*agent blocks*: all ``N`` agents of one flow at one time step, which a centralised critic needs (its
+input is the state and the joint action). :class:`AgentBlockSequenceReplayBuffer` is the recurrent
+variant: it stores the actors' GRU states as :class:`SequenceReplayBuffer` does and samples windows of
+whole blocks, ``L`` consecutive steps of all ``N`` agents of one flow.
 """
 
 from __future__ import annotations
@@ -145,4 +153,217 @@ class SequenceReplayBuffer(ReplayBuffer):
         return SequenceSamples(*(self.to_torch(item) for item in data))
 
 
-__all__ = ["SequenceReplayBuffer", "SequenceSamples", "gather_windows", "window_starts"]
+class AgentBlockSamples(NamedTuple):
+    """``B`` agent blocks of ``N`` agents; every field has a leading ``(L,)`` when sampled as windows.
+
+    :param observations: ``(B, N, *obs_shape)``, agent ``j``'s observation in column ``j``.
+    :param actions: ``(B, N, 1)``.
+    :param next_observations: ``(B, N, *obs_shape)``.
+    :param dones: ``(B, N)``, true terminations only (time limits are not terminations).
+    :param rewards: ``(B, N)``, each agent's own reward.
+    :param states: ``(B, *state_shape)``, the flow's global state before the step.
+    :param next_states: ``(B, *state_shape)``, after the step (the terminal state where the episode ended).
+    :param episode_starts: ``(L, B, N)`` for windows, 1 where the step began an episode; ``None`` otherwise.
+    :param actor_states: ``(B, N, hidden)`` for windows, each actor's stored state before the window's
+        first step; ``None`` otherwise.
+    """
+
+    observations: Tensor
+    actions: Tensor
+    next_observations: Tensor
+    dones: Tensor
+    rewards: Tensor
+    states: Tensor
+    next_states: Tensor
+    episode_starts: Tensor | None = None
+    actor_states: Tensor | None = None
+
+
+class AgentBlockStorage:
+    """Global states per flow and block gathering, mixed into an SB3 ``ReplayBuffer`` (module docstring).
+
+    Before each ``add``, :meth:`set_global_states` gives the flows' global states before and after the
+    step; the algorithm calls both.
+    """
+
+    # provided by the ReplayBuffer it is mixed into
+    buffer_size: int
+    n_envs: int
+    pos: int
+    full: bool
+    observations: np.ndarray
+    next_observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    dones: np.ndarray
+    timeouts: np.ndarray
+
+    def _setup_agent_blocks(self, n_agents: int, state_space: spaces.Box) -> None:
+        if n_agents < 1 or self.n_envs % n_agents:
+            raise ValueError(f"{self.n_envs} VecEnv rows are not whole blocks of n_agents={n_agents}")
+        self.n_agents = n_agents
+        self.n_flows = self.n_envs // n_agents
+        shape = (self.buffer_size, self.n_flows, *state_space.shape)
+        self.states = np.zeros(shape, dtype=state_space.dtype)
+        self.next_states = np.zeros(shape, dtype=state_space.dtype)
+        self._pending_states: tuple[np.ndarray, np.ndarray] | None = None
+
+    def set_global_states(self, states: np.ndarray, next_states: np.ndarray) -> None:
+        """The flows' global states ``(n_flows, *state_shape)`` before and after the step about to be added."""
+        self._pending_states = (np.asarray(states), np.asarray(next_states))
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self._pending_states is None:
+            raise RuntimeError("set_global_states() must be called before each add()")
+        self.states[self.pos], self.next_states[self.pos] = self._pending_states
+        self._pending_states = None
+        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+
+    def _by_flow(self, array: np.ndarray) -> np.ndarray:
+        """A row-indexed array ``(buffer_size, n_envs, ...)`` viewed as ``(buffer_size, n_flows, N, ...)``."""
+        return array.reshape(self.buffer_size, self.n_flows, self.n_agents, *array.shape[2:])
+
+    def _block_windows(
+        self, batch_size: int, length: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Window starts, flows and the windows ``(length, B, ...)`` of the fields every block sample has."""
+        starts, flows = window_starts(self.pos, self.full, self.buffer_size, self.n_flows, length, batch_size, rng)
+
+        def blocks(array: np.ndarray) -> np.ndarray:
+            return gather_windows(self._by_flow(array), starts, flows, length)
+
+        fields = {
+            "observations": blocks(self.observations),
+            "actions": blocks(self.actions),
+            "next_observations": blocks(self.next_observations),
+            "dones": blocks(self.dones) * (1 - blocks(self.timeouts)),
+            "rewards": blocks(self.rewards),
+            "states": gather_windows(self.states, starts, flows, length),
+            "next_states": gather_windows(self.next_states, starts, flows, length),
+        }
+        return starts, flows, fields
+
+    def _to_samples(self, fields: dict[str, np.ndarray], env: VecNormalize | None) -> AgentBlockSamples:
+        assert isinstance(self, ReplayBuffer)
+        fields["observations"] = self._normalize_obs(fields["observations"], env)
+        fields["next_observations"] = self._normalize_obs(fields["next_observations"], env)
+        fields["rewards"] = self._normalize_reward(fields["rewards"], env)
+        return AgentBlockSamples(**{name: self.to_torch(value) for name, value in fields.items()})
+
+
+class AgentBlockReplayBuffer(AgentBlockStorage, ReplayBuffer):
+    """SB3 replay buffer over a multi-agent VecEnv that samples whole agent blocks (module docstring).
+
+    :param buffer_size: transitions over all VecEnv rows (agents), as in SB3; each flow keeps
+        ``buffer_size // n_envs`` steps.
+    :param observation_space: of one agent.
+    :param action_space: of one agent.
+    :param device: torch device of the samples.
+    :param n_envs: VecEnv rows, ``n_flows * n_agents``.
+    :param optimize_memory_usage: not supported (blocks need ``next_observations``).
+    :param handle_timeout_termination: time limits are not terminations (SB3's default).
+    :param n_agents: agents per flow.
+    :param state_space: the space of one flow's global state.
+    :param seed: seed of the block sampler.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: torch.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        *,
+        n_agents: int,
+        state_space: spaces.Box,
+        seed: int | None = None,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError("AgentBlockReplayBuffer does not support optimize_memory_usage")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
+        self._setup_agent_blocks(n_agents, state_space)
+        self.rng = np.random.default_rng(seed)
+
+    def sample_blocks(self, batch_size: int, env: VecNormalize | None = None) -> AgentBlockSamples:
+        """``batch_size`` agent blocks, each all ``N`` agents of one flow at one stored step."""
+        _, _, fields = self._block_windows(batch_size, 1, self.rng)
+        return self._to_samples({name: value[0] for name, value in fields.items()}, env)
+
+
+class AgentBlockSequenceReplayBuffer(AgentBlockStorage, SequenceReplayBuffer):
+    """:class:`SequenceReplayBuffer` over a multi-agent VecEnv that samples windows of whole agent blocks.
+
+    It stores every actor's GRU state before each step (``set_recurrent_inputs``). The centralised critic
+    is feed-forward on the global state, so its stored state is empty: pass ``critic_states`` of width 0.
+
+    :param buffer_size: transitions over all VecEnv rows (agents), as in SB3.
+    :param observation_space: of one agent.
+    :param action_space: of one agent.
+    :param device: torch device of the samples.
+    :param n_envs: VecEnv rows, ``n_flows * n_agents``.
+    :param optimize_memory_usage: not supported.
+    :param handle_timeout_termination: time limits are not terminations (SB3's default).
+    :param hidden_size: width of the actors' stored GRU states.
+    :param seed: seed of the window sampler.
+    :param n_agents: agents per flow.
+    :param state_space: the space of one flow's global state.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: torch.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        hidden_size: int = 64,
+        seed: int | None = None,
+        *,
+        n_agents: int,
+        state_space: spaces.Box,
+    ) -> None:
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device,
+            n_envs,
+            optimize_memory_usage,
+            handle_timeout_termination,
+            hidden_size,
+            seed,
+        )
+        self.critic_states = np.zeros((self.buffer_size, self.n_envs, 0), dtype=np.float32)
+        self._setup_agent_blocks(n_agents, state_space)
+
+    def sample_block_windows(self, batch_size: int, length: int, env: VecNormalize | None = None) -> AgentBlockSamples:
+        """``batch_size`` windows of ``length`` consecutive steps of all ``N`` agents of one flow."""
+        starts, flows, fields = self._block_windows(batch_size, length, self.rng)
+        fields["episode_starts"] = gather_windows(self._by_flow(self.episode_starts), starts, flows, length)
+        fields["actor_states"] = self._by_flow(self.actor_states)[starts, flows]
+        return self._to_samples(fields, env)
+
+
+__all__ = [
+    "AgentBlockReplayBuffer",
+    "AgentBlockSamples",
+    "AgentBlockSequenceReplayBuffer",
+    "AgentBlockStorage",
+    "SequenceReplayBuffer",
+    "SequenceSamples",
+    "gather_windows",
+    "window_starts",
+]

@@ -7,6 +7,12 @@ SuperSuit's gymnasium-style vector env instead and does both: ``seed(s)`` makes 
 ``k`` with ``s + k`` (SuperSuit's own convention for its copies), and a step's truncations become
 ``TimeLimit.truncated`` (``dones`` are terminations or truncations, as SB3 expects).
 
+For a centralised critic (MADDPG) it offers the native VecEnv's multi-agent interface when the
+environment has a global state (PettingZoo's ``state_space`` and ``state()``): ``n_agents``, ``n_flows``
+(the copies), :meth:`SuperSuitVecEnv.global_states` and ``terminal_state`` in the infos of a copy whose
+episode ended. SuperSuit resets a finished copy inside ``step()``, so :class:`TerminalStateWrapper`
+records the state before that happens.
+
 The native :func:`sb3_convection.envs.make_marl_vec_env` gives the same transitions in one solver batch;
 this adapter serves any PettingZoo environment, ours included.
 """
@@ -18,23 +24,45 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import supersuit
+from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+
+class TerminalStateWrapper(BaseParallelWrapper):
+    """Puts ``state()`` at the end of an episode into every agent's info as ``terminal_state``.
+
+    :param env: a PettingZoo environment with a global state.
+    """
+
+    def step(self, actions: dict[Any, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        if all(terminations[agent] or truncations[agent] for agent in terminations):
+            state = self.env.state()
+            for info in infos.values():
+                info["terminal_state"] = state
+        return observations, rewards, terminations, truncations, infos
 
 
 class SuperSuitVecEnv(VecEnv):
     """SB3 VecEnv over ``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(env), n_copies)``.
 
-    Row ``i`` is agent ``i % N`` of copy ``i // N``.
+    Row ``i`` is agent ``i % N`` of copy ``i // N``. With a global state (``parallel_env.state_space``),
+    the multi-agent interface of the module docstring.
 
     :param parallel_env: the PettingZoo environment (it is copied ``n_copies`` times).
     :param n_copies: copies of the environment.
     """
 
     def __init__(self, parallel_env: ParallelEnv, n_copies: int = 1) -> None:
+        self.state_space: spaces.Space | None = getattr(parallel_env, "state_space", None)
+        if self.state_space is not None:
+            parallel_env = TerminalStateWrapper(parallel_env)
         agents_env = supersuit.pettingzoo_env_to_vec_env_v1(parallel_env)
-        self.agents_per_copy = agents_env.num_envs
+        self.n_agents = agents_env.num_envs
+        self.n_flows = n_copies
         self.venv = supersuit.concat_vec_envs_v1(agents_env, n_copies, num_cpus=0, base_class="gymnasium")
         self.render_mode = parallel_env.render_mode
         self._actions: np.ndarray | None = None
@@ -43,8 +71,14 @@ class SuperSuitVecEnv(VecEnv):
     def seed(self, seed: int | None = None) -> list[int | None]:
         if seed is None:
             seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + index // self.agents_per_copy for index in range(self.num_envs)]
+        self._seeds = [seed + index // self.n_agents for index in range(self.num_envs)]
         return self._seeds
+
+    def global_states(self) -> np.ndarray:
+        """Global states ``(n_flows, *state_shape)`` of the copies (``state()`` of each)."""
+        if self.state_space is None:
+            raise NotImplementedError("this PettingZoo environment has no global state (no state_space)")
+        return np.stack([vec_env.par_env.state() for vec_env in self.venv.vec_envs])
 
     def reset(self) -> VecEnvObs:
         # SuperSuit seeds copy k with seed + k itself, from the first copy's seed

@@ -7,6 +7,10 @@ stride 2 and padding 1, each followed by LeakyReLU, with 32, 64, 128 and 128 cha
 
     TD3("CnnPolicy", env, policy_kwargs={"features_extractor_class": FlowCnnExtractor})
 
+The multi-agent actor's extractor (:class:`LocalPatchExtractor`, DESIGN.md section 4) reads one agent's
+local patch: two ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` blocks with 16 and 32 channels, which
+reduce a 4 x 32 x 15 patch to 32 x 8 x 3 = 768 features.
+
 Flow observations are float fields, not uint8 images: SB3 does not rescale them (its ``is_image_space``
 is false for float32), and nothing here does either.
 """
@@ -23,6 +27,7 @@ from torch import nn
 Tensor = torch.Tensor
 
 PAPER_CHANNELS = (32, 64, 128, 128)
+PATCH_CHANNELS = (16, 32)
 
 
 def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
@@ -78,6 +83,43 @@ class FlowCnnExtractor(BaseFeaturesExtractor):
         return self.head(self.encoder(observations))
 
 
+class LocalPatchExtractor(BaseFeaturesExtractor):
+    """The paper's multi-agent trunk: ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` per entry of ``channels``, flattened.
+
+    768 features on the default 4 x 32 x 15 patch, so that ``Linear 64, ReLU, Linear 1`` after it makes the
+    paper's 54,609 parameters, 16 input channels (4 stacked frames) 56,337 and ``channels=(16, 48)`` (the
+    "wide" actor) 81,537. GroupNorm's affine parameters are per channel, so the count does not depend on
+    ``groups``; it normalises each sample on its own (unlike BatchNorm), so an agent's features never
+    depend on the other patches of a batch, which decentralised execution needs.
+
+    :param observation_space: a ``Box`` of shape ``(C, H, W)``.
+    :param channels: output channels of the successive blocks.
+    :param groups: GroupNorm groups (must divide every entry of ``channels``).
+    """
+
+    def __init__(self, observation_space: gym.spaces.Box, channels: Sequence[int] = PATCH_CHANNELS, groups: int = 8) -> None:
+        if len(observation_space.shape) != 3:
+            raise ValueError(f"a convolutional extractor needs (C, H, W) observations, got shape {observation_space.shape}")
+        layers: list[nn.Module] = []
+        in_channels = observation_space.shape[0]
+        for out_channels in channels:
+            if out_channels % groups:
+                raise ValueError(f"GroupNorm needs groups={groups} to divide the channels, got {out_channels}")
+            layers += [
+                nn.Conv2d(in_channels, out_channels, kernel_size=3, padding=1),
+                nn.GroupNorm(groups, out_channels),
+                nn.ReLU(),
+                nn.MaxPool2d(2),
+            ]
+            in_channels = out_channels
+        convolutions = nn.Sequential(*layers, nn.Flatten())
+        super().__init__(observation_space, flattened_size(convolutions, observation_space))
+        self.convolutions = convolutions
+
+    def forward(self, observations: Tensor) -> Tensor:
+        return self.convolutions(observations)
+
+
 class GruCore(nn.Module):
     """``Linear(features -> hidden)`` then a one-layer GRU, run over time with resets at episode starts.
 
@@ -115,4 +157,12 @@ class GruCore(nn.Module):
         return self.gru(self.projection(features)[None], hidden[None].contiguous())[1][0]
 
 
-__all__ = ["PAPER_CHANNELS", "ConvEncoder", "FlowCnnExtractor", "GruCore", "conv_stack"]
+__all__ = [
+    "PAPER_CHANNELS",
+    "PATCH_CHANNELS",
+    "ConvEncoder",
+    "FlowCnnExtractor",
+    "GruCore",
+    "LocalPatchExtractor",
+    "conv_stack",
+]
