@@ -34,7 +34,7 @@ def test_implicit_y_diffusion_solves_its_system(signs):
     solver = ImplicitYDiffusion(matrix, torch.float64, "cpu")
     rhs = torch.randn(4, 16, 8, dtype=torch.float64)
     a = torch.tensor([0.0, 1e-3, 0.1, 2.0], dtype=torch.float64).view(-1, 1, 1)
-    x = solver.solve(rhs, a)
+    x = solver.solve(rhs, solver.factor(a))
     residual = x - a * torch.matmul(matrix, x) - rhs
     assert residual.abs().max() < 1e-11
 

@@ -3,8 +3,9 @@
 Both act on whole batches with precomputed factors and no Python loop over rows or wavenumbers:
 
 * the y second-difference matrices are symmetric, so ``M = Q diag(lambda) Q^T`` once (dense ``eigh`` is
-  exact and cheap at these sizes). ``(I - a M)^{-1} r = Q ((Q^T r) / (1 - a lambda))`` then costs two small
-  matrix products for any step size ``a`` per environment, which adaptive, per-environment time steps need;
+  exact and cheap at these sizes). The dense inverse ``(I - a M)^{-1} = Q diag(1 / (1 - a lambda)) Q^T`` of each
+  environment's step size ``a`` is formed once per step size (a step is held for many steps, see
+  :meth:`BoussinesqSolver.advance`), and a solve is then one small matrix product per environment;
 * the pressure equation is diagonal in x after an FFT (the periodic 3-point Laplacian has eigenvalues
   ``-4 sin^2(pi k / nx) / dx^2``), and per wavenumber ``k`` the y part uses the same eigenvectors:
   ``psi_k = Q ((Q^T r_k) / (lambda + lambda_k))``.
@@ -51,14 +52,23 @@ class ImplicitYDiffusion:
 
     def __init__(self, matrices: Tensor, dtype: torch.dtype, device: torch.device | str) -> None:
         eigenvalues, eigenvectors = torch.linalg.eigh(matrices.to(torch.float64))
-        self.eigenvalues = eigenvalues.unsqueeze(-1).to(dtype=dtype, device=device)  # (..., n, 1)
-        self.eigenvectors = eigenvectors.to(dtype=dtype, device=device).contiguous()
-        self.eigenvectors_t = eigenvectors.transpose(-1, -2).to(dtype=dtype, device=device).contiguous()
+        # kept in float64: the inverses are formed rarely and rounded once, to the solver's dtype
+        self.dtype = dtype
+        self.eigenvalues = eigenvalues.unsqueeze(-2).to(device=device)  # (..., 1, n)
+        self.eigenvectors = eigenvectors.to(device=device)
 
-    def solve(self, rhs: Tensor, a: Tensor) -> Tensor:
-        """:param rhs: ``(..., n, nx)``. :param a: broadcastable to ``(..., 1, 1)``. :return: the solution."""
-        modal = torch.matmul(self.eigenvectors_t, rhs)
-        return torch.matmul(self.eigenvectors, modal / (1.0 - a * self.eigenvalues))
+    def factor(self, a: Tensor) -> Tensor:
+        """The inverses ``(I - a M)^{-1}``, ``(..., n, n)``, for ``a`` broadcastable to ``(..., 1, 1)``."""
+        scaled = self.eigenvectors / (1.0 - a.to(torch.float64) * self.eigenvalues)
+        inverse = torch.matmul(scaled, self.eigenvectors.transpose(-1, -2))
+        # the entries decay geometrically away from the diagonal: those below eps^2 add nothing but would
+        # round to subnormal numbers, which slow matrix products down many times
+        negligible = inverse.abs() < torch.finfo(self.dtype).eps ** 2
+        return inverse.masked_fill(negligible, 0.0).to(self.dtype)
+
+    def solve(self, rhs: Tensor, inverse: Tensor) -> Tensor:
+        """:param rhs: ``(..., n, nx)``. :param inverse: from :meth:`factor`. :return: the solution."""
+        return torch.matmul(inverse, rhs)
 
 
 class PoissonSolver:

@@ -105,6 +105,7 @@ class BoussinesqSolver:
             raise ValueError("the first scalar is the actuated temperature and needs a Dirichlet bottom wall")
         factory = {"dtype": dtype, "device": self.device}
         self._diffusivity = torch.tensor([s.diffusivity for s in specs], **factory).view(-1, 1, 1)
+        self._diffusivity64 = self._diffusivity.double()
         self._buoyancy = torch.tensor([s.buoyancy for s in specs], **factory).view(-1, 1, 1)
         self._bottom_sign = torch.tensor([_wall_sign(s.bottom.kind) for s in specs], **factory).view(-1, 1, 1)
         self._top_sign = torch.tensor([_wall_sign(s.top.kind) for s in specs], **factory).view(-1, 1, 1)
@@ -198,8 +199,13 @@ class BoussinesqSolver:
         ratio: Tensor,
         bottom_offset: Tensor,
         top_offset: Tensor,
+        inverses: tuple[Tensor, ...],
     ) -> tuple[Tensor, ...]:
-        """One step of every environment; ``dt`` and the AB2 ``ratio`` are ``(B,)``; pure function."""
+        """One step of every environment; pure function.
+
+        ``dt`` and the AB2 ``ratio`` are ``(B,)``; ``inverses`` are the Crank-Nicolson inverses of u, v and the
+        scalars for these steps (see :meth:`_implicit_inverses`; empty for the explicit scheme).
+        """
         cfg = self.config
         dx, dy, nu = cfg.dx, cfg.dy, cfg.viscosity
         implicit = self.scheme.implicit_y_diffusion
@@ -224,11 +230,12 @@ class BoussinesqSolver:
         v_star = v[:, 1:-1] + dt3 * ((1 + 0.5 * r3) * new_v - 0.5 * r3 * explicit_v - gradient_y(p, dy))
         s_next = s + dt4 * ((1 + 0.5 * r4) * new_s - 0.5 * r4 * explicit_s)
         if implicit:
+            inverse_u, inverse_v, inverse_s = inverses
             a_velocity = 0.5 * nu * dt3
-            u_star = self._implicit_u.solve(u_star + a_velocity * d2y(u_pad, dy), a_velocity)
-            v_star = self._implicit_v.solve(v_star + a_velocity * d2y_v(v, dy), a_velocity)
+            u_star = self._implicit_u.solve(u_star + a_velocity * d2y(u_pad, dy), inverse_u)
+            v_star = self._implicit_v.solve(v_star + a_velocity * d2y_v(v, dy), inverse_v)
             a_scalar = 0.5 * self._diffusivity * dt4
-            s_next = self._implicit_scalars.solve(s_next + a_scalar * d2y(s_pad, dy), a_scalar)
+            s_next = self._implicit_scalars.solve(s_next + a_scalar * d2y(s_pad, dy), inverse_s)
 
         wall = torch.zeros_like(u[:, :1])
         v_star = torch.cat((wall, v_star, wall), dim=-2)
@@ -256,19 +263,28 @@ class BoussinesqSolver:
         dt_fourier = scheme.fourier / (largest_diffusivity * explicit_stiffness)
         return dt_cfl.clamp(max=min(dt_fourier, scheme.dt_max))
 
-    def _plan_step(self, previous_dt: Tensor, remaining: Tensor, max_velocity: Tensor) -> tuple[Tensor, ...]:
+    def _plan_step(
+        self, previous_dt: Tensor, remaining: Tensor, max_velocity: Tensor, planned_dt: Tensor
+    ) -> tuple[Tensor, ...]:
         """Each environment's next step and its checks; pure function.
+
+        An environment keeps its planned step while that stays within ``1 + CFL_DRIFT`` of the stable limit,
+        and otherwise re-plans equal steps to the end of the advance.
 
         :param previous_dt: ``(B,)`` float64, 0 where there is no Adams-Bashforth history yet.
         :param remaining: ``(B,)`` float64 time left in the advance.
-        :return: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, and a ``(B,)``
-            failure code (see :data:`FAILURES`).
+        :param max_velocity: ``(B, 2)`` max ``|u|`` and ``|v|``.
+        :param planned_dt: ``(B,)`` float64 step planned so far (``inf`` before the first step of an advance).
+        :return: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, a ``(B,)``
+            failure code (see :data:`FAILURES`), the ``(B,)`` mask of re-planned environments and whether
+            there is any.
         """
         scheme = self.scheme
         active = remaining > REMAINING_TOLERANCE
         limit = self.step_limit(max_velocity)
+        replan = active & (planned_dt > limit * (1 + CFL_DRIFT))
         n_steps = torch.ceil(remaining / limit - 1e-9).clamp_min(1)
-        dt = torch.where(active, remaining / n_steps, torch.ones_like(remaining))
+        dt = torch.where(replan, remaining / n_steps, planned_dt)
         ratio = torch.where(previous_dt > 0, dt / previous_dt.clamp_min(1e-30), torch.zeros_like(dt))
         rate = max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy
         unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
@@ -280,7 +296,28 @@ class BoussinesqSolver:
             )
             * active.long()
         )
-        return active, dt, dt.to(self.dtype), ratio.to(self.dtype), failure
+        return active, dt, dt.to(self.dtype), ratio.to(self.dtype), failure, replan, replan.any()
+
+    def _implicit_inverses(self, dt: Tensor, replan: Tensor, inverses: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
+        """The Crank-Nicolson inverses of u, v and the scalars, re-formed for the step ``dt`` where ``replan``.
+
+        :param dt: ``(B,)`` float64 steps.
+        :param replan: ``(B,)`` mask of the environments whose step changed.
+        :param inverses: the current inverses (empty before the first step of an advance).
+        """
+        if not self.scheme.implicit_y_diffusion:
+            return ()
+        index = torch.nonzero(replan).flatten()
+        a_velocity = 0.5 * self.config.viscosity * dt[index].view(-1, 1, 1)
+        a_scalars = 0.5 * self._diffusivity64 * dt[index].view(-1, 1, 1, 1)
+        new = (
+            self._implicit_u.factor(a_velocity),
+            self._implicit_v.factor(a_velocity),
+            self._implicit_scalars.factor(a_scalars),
+        )
+        if not inverses:
+            inverses = tuple(n.new_zeros(self.batch_size, *n.shape[1:]) for n in new)
+        return tuple(old.index_put((index,), n) for old, n in zip(inverses, new, strict=True))
 
     def _masked_step(
         self,
@@ -292,6 +329,7 @@ class BoussinesqSolver:
         max_velocity: Tensor,
         bottom_offset: Tensor,
         top_offset: Tensor,
+        inverses: tuple[Tensor, ...],
         masked: bool,
     ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor]:
         """Take the planned step where time remains; pure function.
@@ -301,7 +339,7 @@ class BoussinesqSolver:
             ``(any time left, any failure, time left everywhere)``.
         """
         active, dt, step_dt, ratio, failure = plan
-        out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset)
+        out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset, inverses)
         new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
 
         def keep_finished(new: Tensor, old: Tensor) -> Tensor:
@@ -331,20 +369,38 @@ class BoussinesqSolver:
         previous_dt: Tensor,
         remaining: Tensor,
         max_velocity: Tensor,
+        planned_dt: Tensor,
+        inverses: tuple[Tensor, ...],
         bottom_offset: Tensor,
         top_offset: Tensor,
         masked: bool,
     ) -> tuple:
         """One planned, checked and masked step; see :meth:`_plan_step` and :meth:`_masked_step`."""
         # two compiled graphs: within one, inductor would recompute the (B,) plan inside every field loop
-        plan = self._plan_function(previous_dt, remaining, max_velocity)
-        out = self._physics_function(
-            fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset, masked
+        active, dt, step_dt, ratio, failure, replan, any_replan = self._plan_function(
+            previous_dt, remaining, max_velocity, planned_dt
         )
-        return (*out[:5], plan[4], out[5])
+        if bool(any_replan):
+            inverses = self._implicit_inverses(dt, replan, inverses)
+        out = self._physics_function(
+            fields,
+            history,
+            (active, dt, step_dt, ratio, failure),
+            previous_dt,
+            remaining,
+            max_velocity,
+            bottom_offset,
+            top_offset,
+            inverses,
+            masked,
+        )
+        return (*out[:5], dt, inverses, failure, out[5])
 
     def advance(self, duration: float) -> int:
         """Integrate every environment by ``duration`` time units with adaptive steps.
+
+        Each environment plans equal steps to the end of the advance from its own flow and re-plans them
+        when its flow speeds up (see :class:`SchemeConfig`).
 
         On divergence the state is left as it was before the call and :class:`SimulationDiverged` names
         the environments, their times and the cause.
@@ -361,11 +417,24 @@ class BoussinesqSolver:
         previous_dt = with_history.previous_dt
         remaining = torch.full_like(start.time, float(duration))
         max_velocity = self.max_velocity()
+        planned_dt = torch.full_like(remaining, math.inf)  # every environment plans its steps on the first
+        inverses: tuple[Tensor, ...] = ()
         steps = 0
         all_running = True
         while True:
-            fields, history, previous_dt, new_remaining, max_velocity, failure, flags = self._call_step(
-                fields, history, previous_dt, remaining, max_velocity, bottom_offset, top_offset, not all_running
+            (fields, history, previous_dt, new_remaining, max_velocity, planned_dt, inverses, failure, flags) = (
+                self._call_step(
+                    fields,
+                    history,
+                    previous_dt,
+                    remaining,
+                    max_velocity,
+                    planned_dt,
+                    inverses,
+                    bottom_offset,
+                    top_offset,
+                    not all_running,
+                )
             )
             steps += 1
             time_left, failed, all_running = flags.tolist()
@@ -402,4 +471,7 @@ class BoussinesqSolver:
 
 
 REMAINING_TOLERANCE = 1e-9  # time units; below this an advance has reached its end
+# a planned step is kept while the flow speeds up by up to this fraction (the Courant number may exceed the
+# target by as much), so that the Crank-Nicolson inverses are re-formed rarely
+CFL_DRIFT = 0.1
 FAILURES = {1: "non-finite or excessive velocity", 2: "time step collapsed", 3: "Courant number beyond limit"}
