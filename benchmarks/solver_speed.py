@@ -4,8 +4,8 @@
 
 * paper: scheme "paper" (explicit AB2) with 750 substeps per 1.5-unit action (dt = 0.002), float64,
   one environment, eager;
-* fast: scheme "ab2cn" (AB2 + Crank-Nicolson y-diffusion, adaptive dt at CFL 0.8), float32, compiled
-  where torch.compile works, at several batch sizes.
+* fast: scheme "ab2cn" (AB2 + Crank-Nicolson y-diffusion, adaptive dt at the default CFL), float32,
+  compiled where torch.compile works, at several batch sizes.
 
 Speed: seconds of wall time per 300-time-unit episode per environment, measured over a shortened run
 from the shipped baseline and scaled, the median of repeats. Accuracy: the largest relative deviation

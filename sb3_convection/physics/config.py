@@ -145,15 +145,20 @@ class SchemeConfig:
     """Time integration and its adaptive step.
 
     Every environment of a batch chooses its own step from its own state, so that environments never
-    influence each other. The step is the largest one that keeps the Courant number at ``cfl``, the
-    explicit Fourier number at ``fourier`` and stays below ``dt_max``; the last step of an advance is
-    shortened so that the advance ends exactly on time.
+    influence each other. At the start of an advance an environment plans equal steps that end the advance
+    exactly on time, each as large as keeps the Courant number at ``cfl``, the explicit Fourier number at
+    ``fourier`` and the step below ``dt_max``. It keeps that step, so that its Crank-Nicolson inverses are
+    formed once, unless its flow speeds up enough for the Courant number to exceed ``cfl`` by more than
+    10 % (``solver.CFL_DRIFT``); it then plans the rest of the advance afresh in the same way.
 
     :param name: ``"ab2cn"``: Adams-Bashforth 2 for advection, buoyancy and x-diffusion, Crank-Nicolson for the
         stiff y-diffusion (the fast default). ``"paper"``: Adams-Bashforth 2 for everything, as in the paper.
-    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)``. AB2/CN is stable to about 1.4 on the
-        uncontrolled 4-roll flow; 0.8 keeps a margin and changes the transient Nu by less than 1e-4
-        against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``).
+    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step (it may drift up to
+        10 % above while the step is kept). AB2/CN is stable to about 1.4 on the uncontrolled 4-roll flow;
+        1.0 (so at most 1.1) keeps a margin of more than 20 % and changes the transient Nu by 1e-4 against a
+        ``dt = 0.002`` reference (``benchmarks/solver_speed.py``: 9.5e-5; 0.8 gives 4.4e-5 with 25 % more
+        steps). Eight sequences of strong random actuation (amplitude 0.75) ran 300 time units each without
+        a failure even at ``cfl = 1.3``.
     :param fourier: limit of the explicit Fourier number (``dt kappa (1/dx^2 + 1/dy^2)`` for ``"paper"``,
         ``dt kappa / dx^2`` for ``"ab2cn"``, with the largest diffusivity). AB2 is stable below 0.25.
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
@@ -165,7 +170,7 @@ class SchemeConfig:
     """
 
     name: SchemeName = "ab2cn"
-    cfl: float = 0.8
+    cfl: float = 1.0
     fourier: float = 0.2
     dt_max: float = 0.05
     fixed_dt: float | None = None
