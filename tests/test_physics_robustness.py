@@ -1,6 +1,7 @@
 """Bad input and diverging simulations give clear errors and lose nothing."""
 
 import math
+import pickle
 
 import pytest
 import torch
@@ -114,3 +115,12 @@ def test_wrong_state_shape_is_rejected(small_config):
     state = load_baseline(RBCConfig())
     with pytest.raises(ValueError, match="has shape"):
         BoussinesqSolver(small_config, 1, state=state)
+
+
+def test_a_compiled_solver_pickles_and_keeps_stepping(small_config):
+    solver = BoussinesqSolver(small_config, 2, compile=True, state=load_baseline(small_config))
+    copy = pickle.loads(pickle.dumps(solver))
+    assert copy.compiled
+    for each in (solver, copy):
+        each.advance(0.5)
+    assert torch.equal(copy.state.u, solver.state.u)

@@ -118,13 +118,26 @@ class BoussinesqSolver:
         self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
         self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
         self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
+        self.compiled = compile
+        self._build_step_functions()
+        self.reset(state)
+
+    def _build_step_functions(self) -> None:
         self._plan_function: Callable[..., tuple] = self._plan_step
         self._physics_function: Callable[..., tuple] = self._masked_step
-        self.compiled = compile
-        if compile:
+        if self.compiled:
             self._plan_function = torch.compile(self._plan_step, dynamic=False)
             self._physics_function = torch.compile(self._masked_step, dynamic=False)
-        self.reset(state)
+
+    def __getstate__(self) -> dict:
+        # compiled graphs do not pickle (copies of environments are made by pickling); they are rebuilt
+        state = self.__dict__.copy()
+        del state["_plan_function"], state["_physics_function"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._build_step_functions()
 
     # ----------------------------------------------------------------------------------------------
     # state handling
