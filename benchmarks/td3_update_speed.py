@@ -132,7 +132,7 @@ def time_collection(policy: str, n_envs: int, args: argparse.Namespace) -> dict:
     env = make_convection_vec_env("sb3_convection/RBC-v0", n_envs=n_envs, seed=0)
     steps = args.collection_steps * n_envs
     model = ConvTD3(policy, env, learning_starts=10**9, buffer_size=max(64, 4 * steps), seed=0)
-    model.learn(n_envs)  # warm-up: compilation and the first step
+    model.learn(3 * n_envs)  # warm-up: compilation, and the recompilation once the solver has a step history
     network_seconds = []
     sample_action = model._sample_action
 

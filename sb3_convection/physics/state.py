@@ -83,7 +83,8 @@ class FlowState:
         return dataclasses.replace(
             self,
             explicit_u=torch.zeros_like(self.u),
-            explicit_v=torch.zeros_like(self.v[:, 1:-1]),
+            # contiguous, as after a step, so that a compiled step does not recompile for the second step
+            explicit_v=torch.zeros_like(self.v[:, 1:-1], memory_format=torch.contiguous_format),
             explicit_scalars=torch.zeros_like(self.scalars),
             previous_dt=torch.zeros_like(self.time),
         )
