@@ -2,8 +2,8 @@
 
     python benchmarks/env_speed.py [--quick] [--batch-sizes 1 8 32] [--steps N] [--repeats R] [--output PATH]
 
-For each batch size B, in interleaved rounds on the paper's task (96x64, 1.5 time units per action,
-float32, compiled solver), with the same fixed random actions everywhere:
+For each batch size B, in rounds where the three take turns action by action, on the paper's task
+(96x64, 1.5 time units per action, float32, compiled solver), with the same fixed random actions everywhere:
 
 * solver: ``BoussinesqSolver`` of B environments, ``set_bottom_temperature`` + ``advance(1.5)`` per action
   (the wall profiles precomputed outside the timing): the floor;
@@ -98,22 +98,23 @@ def time_rounds(batch: int, args: argparse.Namespace, task_kwargs: dict) -> dict
     batched_steps = 0
     for _ in range(args.repeats):
         runner.reset()
-        start = time.perf_counter()
-        runner.run(profiles)
-        seconds["solver"].append(time.perf_counter() - start)
-
         batched.reset()
-        start = time.perf_counter()
-        for action in actions:
-            batched.step(action)
-            batched_steps += batched.batch.last_advance_steps
-        seconds["batched"].append(time.perf_counter() - start)
-
         dummy.reset()
-        start = time.perf_counter()
-        for action in actions:
+        elapsed = dict.fromkeys(seconds, 0.0)
+        # the three take turns action by action, so that a change of load on the shared machine hits all
+        for action, profile in zip(actions, profiles, strict=True):
+            start = time.perf_counter()
+            runner.run([profile])
+            elapsed["solver"] += time.perf_counter() - start
+            start = time.perf_counter()
+            batched.step(action)
+            elapsed["batched"] += time.perf_counter() - start
+            batched_steps += batched.batch.last_advance_steps
+            start = time.perf_counter()
             dummy.step(action)
-        seconds["dummy"].append(time.perf_counter() - start)
+            elapsed["dummy"] += time.perf_counter() - start
+        for name, value in elapsed.items():
+            seconds[name].append(value)
 
     env_steps = batch * args.steps
     overheads = [b / s - 1 for b, s in zip(seconds["batched"], seconds["solver"], strict=True)]
