@@ -1,6 +1,8 @@
 """The training and evaluation command lines, the zoo configs, and the registration with rl-zoo3."""
 
 import json
+import re
+import shlex
 import sys
 from pathlib import Path
 
@@ -13,15 +15,23 @@ from torch import nn
 
 from sb3_convection.common.action_losses import ActionPenalties
 from sb3_convection.common.noise import DecayingNormalActionNoise
-from sb3_convection.envs import make_convection_vec_env
+from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
+from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments import evaluation, training
 
 CONFIGS = Path(__file__).parents[1] / "zoo_configs"
 SMALL = "sb3_convection/RBCSmall-v0"
 ENV_IDS = ("sb3_convection/RBC-v0", SMALL)
+MARL = "sb3_convection/RBCMarl-v0"
+SMALL_MARL = "sb3_convection/RBCMarlSmall-v0"
+MARL_RUN = "sb3_convection-RBCMarlSmall-v0_1"
 RUN = "sb3_convection-RBCSmall-v0_1"
 # short runs: uncompiled solver, 120 timesteps (30 steps of 4 environments), quiet
 QUICK = ["--env", SMALL, "--seed", "0", "-n", "120", "--env-kwargs", "compile:False", "--num-threads", "1", "--verbose", "0"]
+
+
+def small_env_id(algo: str) -> str:
+    return SMALL_MARL if algo == "maddpg" else SMALL
 
 
 def train_small(algo: str, log_folder: Path, *extra: str) -> Path:
@@ -123,9 +133,10 @@ def test_zoo_registration_adds_our_algorithms():
     from sb3_contrib import RecurrentPPO
 
     from sb3_convection.conv_td3 import ConvTD3
+    from sb3_convection.maddpg import MADDPG
 
     training.register_zoo_algorithms()
-    assert ALGOS["conv_td3"] is ConvTD3
+    assert ALGOS["conv_td3"] is ConvTD3 and ALGOS["maddpg"] is MADDPG
     assert ALGOS["recurrent_ppo"] is RecurrentPPO
     assert ALGOS["td3"] is TD3  # the zoo's own entries are left alone
 
@@ -140,14 +151,18 @@ def test_zoo_registration_adds_our_algorithms():
         ("td3", {"noise_type": "normal"}, "noise_std_final"),
         ("ppo", {"noise_type": "normal", "noise_std": 0.1}, "noise_type"),
         ("conv_td3", {"sequence_len": 8}, "sequence_len"),
+        ("maddpg", {"frame_stak": 4}, "frame_stak"),
+        ("maddpg", {"frame_stack": 0}, "frame_stack"),
+        ("maddpg", {"policy": "MlpGruPolicy"}, "MlpGruPolicy"),
     ],
 )
 def test_bad_hyperparameters_are_rejected_by_name(tmp_path, algo, change, named):
-    section = {**yaml.safe_load((CONFIGS / f"{algo}.yml").read_text())[SMALL], **change}
+    env_id = small_env_id(algo)
+    section = {**yaml.safe_load((CONFIGS / f"{algo}.yml").read_text())[env_id], **change}
     config = tmp_path / "config.yml"
-    config.write_text(yaml.safe_dump({SMALL: section}))
+    config.write_text(yaml.safe_dump({env_id: section}))
     with pytest.raises(ValueError, match=named):
-        training.load_hyperparameters(algo, SMALL, config)
+        training.load_hyperparameters(algo, env_id, config)
 
 
 def test_the_command_line_rejects_an_unknown_key_before_creating_a_run(tmp_path):
@@ -187,10 +202,11 @@ def config_sections() -> list[tuple[str, str]]:
 
 def test_every_config_is_an_algorithm_with_both_environments():
     names = sorted(path.stem for path in CONFIGS.glob("*.yml"))
-    assert names == ["conv_td3", "ppo", "recurrent_ppo", "sac", "td3"]
+    assert names == ["conv_td3", "maddpg", "ppo", "recurrent_ppo", "sac", "td3"]
     for name in names:
         assert name in training.ALGORITHMS
-        assert sorted(yaml.safe_load((CONFIGS / f"{name}.yml").read_text())) == sorted(ENV_IDS)
+        env_ids = sorted(training.MULTI_AGENT_ENVS) if name == "maddpg" else sorted(ENV_IDS)
+        assert sorted(yaml.safe_load((CONFIGS / f"{name}.yml").read_text())) == env_ids
 
 
 @pytest.mark.parametrize(("algo", "env_id"), config_sections())
@@ -201,17 +217,19 @@ def test_every_config_section_builds_its_model(algo, env_id):
     env = training.make_env(env_id, hyperparams.get("n_envs", 1), 0, {**hyperparams.get("env_kwargs", {}), "compile": False})
     model = training.build_model(algo, hyperparams, env, seed=0, device="cpu")
     assert isinstance(model, training.algorithm_class(algo))
-    assert model.n_envs == hyperparams.get("n_envs", 1)
+    rows_per_env = 10 if env_id in training.MULTI_AGENT_ENVS else 1  # one row per agent
+    assert model.n_envs == hyperparams.get("n_envs", 1) * rows_per_env
     for key in ("gamma", "batch_size", "tau", "n_steps", "n_epochs", "learning_starts", "max_grad_norm", "sequence_length"):
         if key in hyperparams:
             assert getattr(model, key) == hyperparams[key], key
-    if algo == "conv_td3":
+    if algo in ("conv_td3", "maddpg"):
         coefs = [hyperparams[f"{name}_coef"] for name in ("zero_mean", "spatial_smoothness", "temporal_smoothness", "energy")]
         assert model.action_penalties == ActionPenalties(*coefs) and model.burn_in == hyperparams["burn_in"]
     if hyperparams.get("noise_type") == "decaying-normal":
         assert isinstance(model.action_noise, DecayingNormalActionNoise)
-        steps_per_episode = 200 if env_id == "sb3_convection/RBC-v0" else 50
-        assert model.action_noise.decay_steps == hyperparams["noise_decay_episodes"] * steps_per_episode
+        steps_per_episode = 200 if env_id in ("sb3_convection/RBC-v0", MARL) else 50
+        # the noise counts samples of every row: a multi-agent flow's episode is 10 rows' episodes
+        assert model.action_noise.decay_steps == hyperparams["noise_decay_episodes"] * steps_per_episode * rows_per_env
     env.close()
 
 
@@ -230,5 +248,117 @@ def test_other_gymnasium_environments_train_on_sb3_vec_envs_but_are_not_evaluate
     env = training.make_env("Pendulum-v1", 2, 0, {})
     assert type(env).__name__ == "DummyVecEnv" and training.episode_length(env) == 200
     assert training.episode_length(make_convection_vec_env(SMALL, 2, compile=False)) == 50
-    with pytest.raises(ValueError, match="Pendulum-v1 is not a single-agent convection environment"):
+    with pytest.raises(ValueError, match="Pendulum-v1 is not a convection environment"):
         evaluation.main(["--algo", "td3", "--env", "Pendulum-v1"])
+
+
+# the multi-agent runs: 200 timesteps (20 steps of one flow's 10 agent rows), episodes of 10 steps, quiet
+MARL_QUICK = ["--seed", "0", "-n", "200", "--env-kwargs", "compile:False", "episode_length:10", "--verbose", "0"]
+# two of the paper's variants; 160 = sequence_length * 10 rows, the fewest steps before a recurrent update
+MADDPG_RUNS = {"stack 4": ["frame_stack:4", "learning_starts:100"], "GRU": ["policy:CnnGruPolicy", "learning_starts:160"]}
+
+
+@pytest.fixture(scope="module", params=sorted(MADDPG_RUNS))
+def maddpg_run(request, tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("logs")
+    argv = ["--algo", "maddpg", "--env", SMALL_MARL, *MARL_QUICK, "-f", str(folder), "--no-progress"]
+    periodic = ["--eval-freq", "100", "--eval-episodes", "1", "--save-freq", "100"]
+    run = training.main([*argv, *periodic, "-params", *MADDPG_RUNS[request.param]])
+    assert run == folder / "maddpg" / MARL_RUN
+    return run
+
+
+def test_maddpg_trains_on_the_multi_agent_vec_env(maddpg_run):
+    from sb3_convection.maddpg import MADDPG
+
+    config = yaml.safe_load((maddpg_run / "sb3_convection-RBCMarlSmall-v0" / "config.yml").read_text())
+    assert config["env_kwargs"] == {"compile": False, "episode_length": 10} and config["batch_size"] == 32
+    model = MADDPG.load(maddpg_run / "sb3_convection-RBCMarlSmall-v0.zip")
+    assert model.num_timesteps == 200 and model.n_envs == 10 and model.n_agents == 10
+    assert model.observation_space.shape == (16 if "frame_stack" in config else 4, 16, 9)  # 9-column patches
+    noise = model.action_noise.noises[0]  # SB3 vectorises the noise over the rows, sharing one counter
+    assert noise.samples.value == 200 and noise.decay_steps == 30 * 10 * 10  # 30 episodes of 10 steps of 10 rows
+    for name in ("rl_model_100_steps.zip", "rl_model_200_steps.zip", "best_model.zip", "monitor.csv"):
+        assert (maddpg_run / name).is_file(), name
+    # evaluations at 100 and 200 timesteps, each one flow episode counted once per agent
+    evaluations = np.load(maddpg_run / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [100, 200] and evaluations["results"].shape == (2, 10)
+    assert (evaluations["ep_lengths"] == 10).all()
+
+
+def test_maddpg_evaluates_one_flow_with_every_agent(maddpg_run):
+    result = evaluation.main(["--algo", "maddpg", "--env", SMALL_MARL, "-f", str(maddpg_run.parents[1])])
+    assert json.loads((maddpg_run / "sb3_convection-RBCMarlSmall-v0.evaluation.json").read_text()) == result
+    assert result["env_kwargs"] == {"compile": False, "episode_length": 10}  # read back from the run's config
+    episode = result["episodes"][0]
+    assert episode["length"] == 10 and not episode["diverged"] and episode["final_rolls"] > 0
+    rewards = np.array(episode["rewards"])
+    assert rewards.shape == np.shape(episode["actions"]) == np.shape(episode["local_nusselt"]) == (10, 10)
+    assert episode["agent_returns"] == pytest.approx(rewards.sum(axis=0).tolist())
+    assert result["return"] == pytest.approx(np.mean(episode["agent_returns"]))
+    assert 0.5 < result["mean_nusselt"] < 3.0
+    assert result["mean_nusselt_depth"] == pytest.approx(2 * result["mean_nusselt"])
+
+
+class CountingController:
+    """Zero actions; the state counts the steps since the last episode start, one count per row."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[np.ndarray | None, np.ndarray]] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        self.calls.append((state, episode_start.copy()))
+        steps = np.zeros(len(observation)) if state is None else np.where(episode_start, 0, state + 1)
+        return np.zeros((len(observation), 1), dtype=np.float32), steps
+
+
+def test_the_multi_agent_evaluation_carries_each_rows_state_and_runs_one_flow():
+    venv = make_marl_vec_env(1, nx=48, ny=32, episode_length=3, compile=False, n_segments=5)
+    controller = CountingController()
+    metrics = evaluate_multi_agent(venv, controller, n_episodes=2, seed=0)
+    assert [e["length"] for e in metrics["episodes"]] == [3, 3] and len(metrics["agent_returns"]) == 5
+    starts = [start.tolist() for _, start in controller.calls]
+    assert starts == [[True] * 5, [False] * 5, [False] * 5] * 2  # every row starts each episode afresh
+    assert [None if state is None else state.tolist() for state, _ in controller.calls[:3]] == [None, [0] * 5, [1] * 5]
+    with pytest.raises(ValueError, match="one flow"):
+        evaluate_multi_agent(make_marl_vec_env(2, nx=48, ny=32, compile=False), controller)
+
+
+def documented_maddpg_variants() -> dict[str, tuple[int, dict]]:
+    """The header of maddpg.yml: variant -> (actor parameters, its -params as the command line reads them)."""
+    header = r"^#   (\S.*?)\s+\(([\d,]+)\): (?:-params (.+)|the section as it is)$"
+    parser = training.build_parser()
+    variants = {}
+    for name, count, params in re.findall(header, (CONFIGS / "maddpg.yml").read_text(), re.MULTILINE):
+        overrides = parser.parse_args(["--algo", "maddpg", "-params", *shlex.split(params)]).hyperparams if params else {}
+        variants[name] = (int(count.replace(",", "")), overrides)
+    return variants
+
+
+def test_the_documented_maddpg_variants_build_the_papers_actors():
+    variants = documented_maddpg_variants()
+    paper = {"no GRU": 54_609, "GRU": 79_569, "stack 4": 56_337, "wide": 81_537}
+    assert {name: count for name, (count, _) in variants.items()} == paper
+    for name, (count, overrides) in variants.items():
+        hyperparams = training.load_hyperparameters("maddpg", MARL, CONFIGS / "maddpg.yml", {**overrides, "buffer_size": 1000})
+        env = training.make_env(MARL, 1, 0, {"compile": False}, frame_stack=hyperparams.get("frame_stack"))
+        model = training.build_model("maddpg", hyperparams, env, seed=0, device="cpu")
+        assert sum(p.numel() for p in model.actor.parameters()) == count, name
+        assert model.recurrent == (name == "GRU"), name
+        env.close()
+
+
+def test_the_maddpg_config_holds_the_papers_hyperparameters():
+    paper = yaml.safe_load((CONFIGS / "maddpg.yml").read_text())[MARL]
+    table_1 = {"learning_rate": 1e-3, "tau": 0.005, "batch_size": 32, "gamma": 0.99, "max_grad_norm": 0.75}
+    table_1 |= {"noise_type": "decaying-normal", "noise_std": 0.1, "noise_std_final": 0.01, "noise_decay_episodes": 100}
+    table_2 = {"zero_mean_coef": 0.1, "spatial_smoothness_coef": 0.05, "temporal_smoothness_coef": 0.025, "energy_coef": 0.1}
+    td3 = {"policy_delay": 2, "target_policy_noise": 0.2, "target_noise_clip": 0.5, "sequence_length": 16, "burn_in": 4}
+    runs = {"n_timesteps": 350 * 200 * 10, "policy": "CnnPolicy"}  # 350 episodes of the flow's 10 agent rows
+    expected = {**table_1, **table_2, **td3, **runs}
+    assert {key: paper[key] for key in expected} == expected
+
+
+def test_the_zoo_route_refuses_the_multi_agent_vec_env():
+    with pytest.raises(ValueError, match="rl-zoo3 cannot build"):
+        training.main(["--zoo", "--algo", "maddpg", "--env", SMALL_MARL, "-n", "10"])

@@ -13,6 +13,7 @@ from sb3_convection.envs.controllers import (
     SinusoidalController,
     ZeroController,
     evaluate_controller,
+    evaluate_multi_agent,
 )
 from sb3_convection.envs.marl import MultiAgentConvectionVecEnv, RBCMarlEnv, make_marl_vec_env
 from sb3_convection.envs.rbc_env import RBCEnv
@@ -36,6 +37,7 @@ __all__ = [
     "ZeroController",
     "constrain_actions",
     "evaluate_controller",
+    "evaluate_multi_agent",
     "make_convection_vec_env",
     "make_marl_vec_env",
     "rbc_marl_v0",

@@ -1,7 +1,8 @@
-"""Classical controllers and one evaluation loop for them and for learned policies.
+"""Classical controllers and the evaluation loops for them and for learned policies.
 
 Every controller has SB3's ``predict(observation, state, episode_start, deterministic)`` interface, so
-:func:`evaluate_controller` runs them and trained SB3 models (recurrent ones included) the same way.
+:func:`evaluate_controller` runs them and trained SB3 models (recurrent ones included) the same way;
+:func:`evaluate_multi_agent` runs a multi-agent model on the rows of one flow.
 The controllers read only the observation (layout in :mod:`sb3_convection.envs.batch`).
 """
 
@@ -12,6 +13,7 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
 
 
 class Predictor(Protocol):
@@ -151,9 +153,7 @@ def evaluate_controller(
     for episode in range(n_episodes):
         observation, info = env.reset(seed=None if seed is None else seed + episode)
         state, episode_start = None, np.ones(1, dtype=bool)
-        record: dict[str, list] = {
-            key: [] for key in ("nusselt", "nusselt_depth", "local_nusselt", "time", "actions", "rewards")
-        }
+        record: dict[str, list] = {key: [] for key in SERIES}
         diverged, done = False, False
         while not done:
             action, state = controller.predict(
@@ -167,21 +167,77 @@ def evaluate_controller(
                 record[key].append(info[key])
             record["actions"].append(np.asarray(action, dtype=np.float64))
             record["rewards"].append(reward)
-        nusselt = np.asarray(record["nusselt"])
-        episodes.append(
-            {
-                "return": float(np.sum(record["rewards"])),
-                "mean_nusselt": float(nusselt.mean()),
-                "final_nusselt": float(nusselt[-1]),
-                "mean_nusselt_depth": float(np.mean(record["nusselt_depth"])),
-                "final_rolls": int(info["rolls"]),
-                "diverged": bool(diverged),
-                "length": len(nusselt),
-                **{key: np.asarray(values).tolist() for key, values in record.items()},
-            }
-        )
-    summary = {
+        episodes.append(_episode_record(record, float(np.sum(record["rewards"])), info["rolls"], diverged))
+    return _summary(episodes)
+
+
+def evaluate_multi_agent(
+    venv: VecEnv, model: Predictor, n_episodes: int = 1, seed: int | None = None, deterministic: bool = True
+) -> dict[str, Any]:
+    """Run ``n_episodes`` of one multi-agent flow under ``model`` and summarise them as :func:`evaluate_controller` does.
+
+    ``model`` acts on all rows at once (one per agent); its recurrent state is carried per row and reset at
+    the episode's start. The flow's values (``nusselt``, ``nusselt_depth``, ``time``, ``rolls``, divergence)
+    come from the first row's info, ``local_nusselt`` from each agent's.
+
+    :param venv: a multi-agent VecEnv of one flow (:func:`~sb3_convection.envs.make_marl_vec_env` with
+        ``n_envs=1``, possibly wrapped, e.g. in ``VecFrameStack``).
+    :param model: the policy, e.g. a trained :class:`~sb3_convection.maddpg.MADDPG`.
+    :param n_episodes: episodes to run.
+    :param seed: seed of the first reset (episode ``i`` uses ``seed + i``).
+    :param deterministic: passed to ``predict``.
+    :return: the records of :func:`evaluate_controller`, with ``return`` the mean over the agents of their
+        returns, ``agent_returns`` (one per agent) and the series ``actions``, ``rewards`` and
+        ``local_nusselt`` holding one value per agent each step; the summary also has the agents' mean
+        ``agent_returns`` over the episodes.
+    """
+    if venv.num_envs != venv.n_agents:
+        raise ValueError(f"evaluate_multi_agent runs one flow: got {venv.num_envs} rows of {venv.n_agents} agents")
+    episodes = []
+    for episode in range(n_episodes):
+        venv.seed(None if seed is None else seed + episode)
+        observation = venv.reset()
+        state, episode_start = None, np.ones(venv.num_envs, dtype=bool)
+        record: dict[str, list] = {key: [] for key in SERIES}
+        diverged, done = False, False
+        while not done:
+            action, state = model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+            episode_start = np.zeros(venv.num_envs, dtype=bool)
+            observation, reward, dones, infos = venv.step(action)
+            done = bool(dones.all())  # a flow's rows end together
+            diverged = diverged or infos[0]["simulation_diverged"]
+            for key in ("nusselt", "nusselt_depth", "time"):
+                record[key].append(infos[0][key])
+            record["local_nusselt"].append([info["local_nusselt"] for info in infos])
+            record["actions"].append(np.asarray(action, dtype=np.float64).reshape(-1))
+            record["rewards"].append(np.asarray(reward, dtype=np.float64))
+        agent_returns = np.sum(record["rewards"], axis=0)
+        episode_record = _episode_record(record, float(agent_returns.mean()), infos[0]["rolls"], diverged)
+        episodes.append({**episode_record, "agent_returns": agent_returns.tolist()})
+    agent_returns = np.mean([e["agent_returns"] for e in episodes], axis=0).tolist()
+    return {**_summary(episodes), "agent_returns": agent_returns}
+
+
+SERIES = ("nusselt", "nusselt_depth", "local_nusselt", "time", "actions", "rewards")
+
+
+def _episode_record(record: dict[str, list], episode_return: float, rolls: int, diverged: bool) -> dict[str, Any]:
+    nusselt = np.asarray(record["nusselt"])
+    return {
+        "return": episode_return,
+        "mean_nusselt": float(nusselt.mean()),
+        "final_nusselt": float(nusselt[-1]),
+        "mean_nusselt_depth": float(np.mean(record["nusselt_depth"])),
+        "final_rolls": int(rolls),
+        "diverged": bool(diverged),
+        "length": len(nusselt),
+        **{key: np.asarray(values).tolist() for key, values in record.items()},
+    }
+
+
+def _summary(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    means = {
         key: float(np.mean([e[key] for e in episodes]))
         for key in ("return", "mean_nusselt", "final_nusselt", "mean_nusselt_depth")
     }
-    return {**summary, "n_episodes": n_episodes, "episodes": episodes}
+    return {**means, "n_episodes": len(episodes), "episodes": episodes}

@@ -10,6 +10,11 @@ built with the ``env_kwargs`` saved in the run's ``<env name>/config.yml``, upda
 The JSON (default: beside the model, ``<model>.evaluation.json``) holds what
 :func:`~sb3_convection.envs.evaluate_controller` returns (return, Nu in both normalisations, rolls,
 divergence, and the per-step series of every episode), with the model, environment and seed.
+
+A multi-agent id (``maddpg``; :data:`~sb3_convection.experiments.training.MULTI_AGENT_ENVS`) runs on the
+multi-agent VecEnv of one flow, frame-stacked as in training when the run's config has ``frame_stack``,
+through :func:`~sb3_convection.envs.controllers.evaluate_multi_agent`: the same metrics, with ``return``
+the agents' mean, ``agent_returns`` one per agent, and actions, rewards and local Nu per agent each step.
 """
 
 from __future__ import annotations
@@ -25,13 +30,16 @@ import yaml
 from stable_baselines3.common.utils import set_random_seed
 
 from sb3_convection.envs import evaluate_controller
+from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments.training import (
     ALGORITHMS,
+    MULTI_AGENT_ENVS,
     StoreDict,
     algorithm_class,
     env_folder_name,
     is_convection_env,
     latest_run_id,
+    make_env,
 )
 
 
@@ -82,6 +90,17 @@ SavedConfigLoader.add_constructor(
 )
 
 
+def saved_run_file(model_path: Path, env_id: str, name: str) -> dict[str, Any]:
+    """The saved ``config.yml`` or ``args.yml`` of the run ``model_path`` belongs to (``{}`` when it has none).
+
+    :param model_path: a model in a run folder.
+    :param env_id: the environment id.
+    :param name: the file's name.
+    """
+    path = model_path.parent / env_folder_name(env_id) / name
+    return yaml.load(path.read_text(), Loader=SavedConfigLoader) if path.is_file() else {}
+
+
 def saved_env_kwargs(model_path: Path, env_id: str) -> dict[str, Any]:
     """The environment keywords of the run ``model_path`` belongs to: the config's, then the command line's.
 
@@ -90,9 +109,7 @@ def saved_env_kwargs(model_path: Path, env_id: str) -> dict[str, Any]:
     """
     env_kwargs: dict[str, Any] = {}
     for name in ("config.yml", "args.yml"):
-        path = model_path.parent / env_folder_name(env_id) / name
-        if path.is_file():
-            env_kwargs.update(yaml.load(path.read_text(), Loader=SavedConfigLoader).get("env_kwargs") or {})
+        env_kwargs.update(saved_run_file(model_path, env_id, name).get("env_kwargs") or {})
     return env_kwargs
 
 
@@ -101,8 +118,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 
     :param args: the parsed command line (:func:`build_parser`).
     """
-    if not is_convection_env(args.env):
-        raise ValueError(f"{args.env} is not a single-agent convection environment, whose metrics this writes")
+    multi_agent = args.env in MULTI_AGENT_ENVS
+    if not multi_agent and not is_convection_env(args.env):
+        raise ValueError(f"{args.env} is not a convection environment, whose metrics this writes")
     if args.num_threads > 0:
         torch.set_num_threads(args.num_threads)
     set_random_seed(args.seed)
@@ -113,11 +131,20 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
             args.folder, args.algo, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.load_last_checkpoint
         )
     env_kwargs = {**saved_env_kwargs(model_path, args.env), **(args.env_kwargs or {})}
+    frame_stack = saved_run_file(model_path, args.env, "config.yml").get("frame_stack")
+    if frame_stack is not None and not multi_agent:
+        raise ValueError(f"{model_path} was trained on {frame_stack} stacked frames; the evaluation runs single frames")
     model = algorithm_class(args.algo).load(model_path, device=args.device)
-    env = gym.make(args.env, **env_kwargs)
     print(f"evaluating {model_path} on {args.env} for {args.n_episodes} episode(s)")
-    metrics = evaluate_controller(env, model, n_episodes=args.n_episodes, seed=args.seed, deterministic=not args.stochastic)
-    env.close()
+    episodes = {"n_episodes": args.n_episodes, "seed": args.seed, "deterministic": not args.stochastic}
+    if multi_agent:
+        venv = make_env(args.env, 1, None, env_kwargs, frame_stack=frame_stack)
+        metrics = evaluate_multi_agent(venv, model, **episodes)
+        venv.close()
+    else:
+        env = gym.make(args.env, **env_kwargs)
+        metrics = evaluate_controller(env, model, **episodes)
+        env.close()
     result = {
         "algo": args.algo,
         "env": args.env,

@@ -5,9 +5,10 @@
 
 A config file holds one algorithm's hyperparameters, one section per environment id. A section's keys are
 the algorithm's constructor arguments plus the zoo's own: ``n_timesteps``, ``n_envs``, ``env_kwargs``,
-``noise_type``/``noise_std`` (``normal``, ``ornstein-uhlenbeck``, and ``decaying-normal``, which adds
-``noise_std_final`` and ``noise_decay_episodes``). As in the zoo, ``policy_kwargs``, ``replay_buffer_class``
-and ``replay_buffer_kwargs`` may be strings of Python, evaluated with ``nn``, ``th`` and ``np`` in scope;
+``frame_stack`` (SB3's ``VecFrameStack`` of that many observations), ``noise_type``/``noise_std``
+(``normal``, ``ornstein-uhlenbeck``, and ``decaying-normal``, which adds ``noise_std_final`` and
+``noise_decay_episodes``). As in the zoo, ``policy_kwargs``, ``replay_buffer_class`` and
+``replay_buffer_kwargs`` may be strings of Python, evaluated with ``nn``, ``th`` and ``np`` in scope;
 ``learning_rate``, ``clip_range`` and ``clip_range_vf`` may be ``lin_<start>`` (a linear decay to 0);
 ``train_freq`` may be a list ``[n, "episode"]``. Any other key is an error that names it.
 
@@ -18,9 +19,15 @@ The run goes to ``<log folder>/<algo>/<env name>_<id>/`` (``env name`` is the id
 TensorBoard logs go to ``<-tb folder>/<env name>/``.
 
 The convection environments are built as one batched solver VecEnv (:func:`make_convection_vec_env`), other
-Gymnasium ids with SB3's ``make_vec_env``. ``--zoo`` as the first argument hands the remaining arguments
-to rl-zoo3's own trainer instead, with this package's algorithms and batched environments registered
-(:func:`zoo_train`).
+Gymnasium ids with SB3's ``make_vec_env``. The multi-agent ids of :data:`MULTI_AGENT_ENVS` (for ``maddpg``)
+are this command line's names of the multi-agent VecEnv (:func:`make_marl_vec_env`), not Gymnasium
+registrations: ``n_envs`` flows of ``N`` agents make ``n_envs * N`` rows, one per agent. Timesteps,
+``learning_starts``, ``buffer_size``, ``--eval-freq`` and ``--save-freq`` count rows, as SB3 counts
+environments; ``noise_decay_episodes`` and ``--eval-episodes`` count episodes of a flow.
+
+``--zoo`` as the first argument hands the remaining arguments to rl-zoo3's own trainer instead, with this
+package's algorithms (``maddpg`` included) and batched single-agent environments registered
+(:func:`zoo_train`); rl-zoo3 cannot build the multi-agent VecEnv.
 """
 
 from __future__ import annotations
@@ -46,11 +53,11 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.utils import LinearSchedule, set_random_seed
-from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecMonitor
 from torch import nn
 
 from sb3_convection.common.noise import DecayingNormalActionNoise
-from sb3_convection.envs import RBCEnv, make_convection_vec_env
+from sb3_convection.envs import SMALL_GRID, RBCEnv, make_convection_vec_env, make_marl_vec_env
 
 # name -> "module:class", imported on first use so that an algorithm's dependencies load only when it runs
 ALGORITHMS: dict[str, str] = {
@@ -59,11 +66,18 @@ ALGORITHMS: dict[str, str] = {
     "sac": "stable_baselines3:SAC",
     "ppo": "stable_baselines3:PPO",
     "recurrent_ppo": "sb3_contrib:RecurrentPPO",
+    "maddpg": "sb3_convection.maddpg:MADDPG",
+}
+
+# command-line names of the multi-agent VecEnv (make_marl_vec_env): id -> task keywords under env_kwargs
+MULTI_AGENT_ENVS: dict[str, dict[str, Any]] = {
+    "sb3_convection/RBCMarl-v0": {},  # the paper's task: 96x64, 10 agents, 200 actions
+    "sb3_convection/RBCMarlSmall-v0": SMALL_GRID,  # 48x32, 50 actions
 }
 
 # keys of a config section that the trainer consumes itself rather than passing to the algorithm
 NOISE_KEYS = ("noise_type", "noise_std", "noise_std_final", "noise_decay_episodes")
-TRAINER_KEYS = ("n_timesteps", "n_envs", "env_kwargs", *NOISE_KEYS)
+TRAINER_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "frame_stack", *NOISE_KEYS)
 # constructor arguments that come from the command line, never from a config
 COMMAND_LINE_KEYS = ("env", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
@@ -168,6 +182,9 @@ def validate_hyperparameters(algo: str, hyperparams: dict[str, Any], where: str 
     policy = hyperparams["policy"]
     if isinstance(policy, str) and "." not in policy and policy not in cls.policy_aliases:
         raise ValueError(f"unknown policy {policy!r} for {algo} in {where}; aliases: {sorted(cls.policy_aliases)}")
+    frame_stack = hyperparams.get("frame_stack")
+    if frame_stack is not None and not (isinstance(frame_stack, int) and frame_stack >= 1):
+        raise ValueError(f"frame_stack in {where} must be a positive integer, got {frame_stack!r}")
     _validate_noise(algo, hyperparams, parameters, where)
 
 
@@ -204,11 +221,19 @@ def episode_length(env: VecEnv) -> int:
     return spec.max_episode_steps
 
 
+def agents_per_flow(env: VecEnv) -> int:
+    """VecEnv rows per simulated flow: ``N`` for a multi-agent VecEnv (one row per agent), else 1."""
+    return int(getattr(env.unwrapped, "n_agents", 1))
+
+
 def action_noise(hyperparams: dict[str, Any], env: VecEnv) -> ActionNoise | None:
     """The exploration noise a (validated) config section describes, or ``None``.
 
     :param hyperparams: a config section.
     :param env: the training VecEnv (its action space, and its episode length for ``decaying-normal``).
+
+    ``decaying-normal`` counts samples over all VecEnv rows (:class:`DecayingNormalActionNoise`), and the
+    ``N`` rows of a multi-agent flow draw ``N`` per step, so an episode of a flow is ``N`` times its length.
     """
     noise_type = hyperparams.get("noise_type")
     if noise_type is None:
@@ -218,7 +243,8 @@ def action_noise(hyperparams: dict[str, Any], env: VecEnv) -> ActionNoise | None
     if noise_type == "decaying-normal":
         options = {"noise_std_final": "sigma_end", "noise_decay_episodes": "decay_episodes"}
         decay = {name: hyperparams[key] for key, name in options.items() if key in hyperparams}
-        return DecayingNormalActionNoise(np.zeros(n_actions), sigma_start=sigma, episode_length=episode_length(env), **decay)
+        samples_per_episode = episode_length(env) * agents_per_flow(env)
+        return DecayingNormalActionNoise(np.zeros(n_actions), sigma_start=sigma, episode_length=samples_per_episode, **decay)
     noise_class = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
     return noise_class(mean=np.zeros(n_actions), sigma=sigma * np.ones(n_actions))
 
@@ -260,26 +286,42 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
 
 def is_convection_env(env_id: str) -> bool:
     """Whether ``env_id`` is a single-agent convection environment, built as one batched solver VecEnv."""
+    if env_id in MULTI_AGENT_ENVS:  # not in the Gymnasium registry
+        return False
     entry_point = gym.spec(env_id).entry_point
     return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
 
 
 def make_env(
-    env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, Any], monitor_dir: Path | None = None
+    env_id: str,
+    n_envs: int,
+    seed: int | None,
+    env_kwargs: dict[str, Any],
+    monitor_dir: Path | None = None,
+    frame_stack: int | None = None,
 ) -> VecEnv:
     """A monitored VecEnv of ``env_id``: one solver batch for a convection environment, else SB3's ``make_vec_env``.
 
-    :param env_id: a registered Gymnasium id.
-    :param n_envs: environments.
-    :param seed: seed of environment 0 (environment ``i`` gets ``seed + i``).
+    :param env_id: a registered Gymnasium id, or a multi-agent id of :data:`MULTI_AGENT_ENVS`.
+    :param n_envs: environments (flows of a multi-agent id, each ``N`` rows).
+    :param seed: seed of environment (flow) 0; environment ``i`` gets ``seed + i``.
     :param env_kwargs: keyword arguments of the environment.
     :param monitor_dir: folder of the monitor file(s); ``None`` writes none.
+    :param frame_stack: stack this many observations with SB3's ``VecFrameStack`` (``None``: none).
     """
-    if is_convection_env(env_id):
-        filename = None if monitor_dir is None else str(monitor_dir)  # VecMonitor writes <dir>/monitor.csv
-        return make_convection_vec_env(env_id, n_envs, seed=seed, monitor_filename=filename, **env_kwargs)
-    directory = None if monitor_dir is None else str(monitor_dir)
-    return make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs, monitor_dir=directory)
+    directory = None if monitor_dir is None else str(monitor_dir)  # VecMonitor writes <dir>/monitor.csv
+    convection = env_id in MULTI_AGENT_ENVS or is_convection_env(env_id)
+    if env_id in MULTI_AGENT_ENVS:
+        task_kwargs = {**MULTI_AGENT_ENVS[env_id], **env_kwargs}
+        env = VecMonitor(make_marl_vec_env(n_envs, seed=seed, monitor=False, **task_kwargs), filename=directory)
+    elif convection:
+        env = make_convection_vec_env(env_id, n_envs, seed=seed, monitor_filename=directory, **env_kwargs)
+    else:
+        env = make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs, monitor_dir=directory)
+    if frame_stack is None:
+        return env
+    # the flow observations are channels-first; SB3 guesses the layout of others, as rl-zoo3 lets it
+    return VecFrameStack(env, frame_stack, channels_order="first" if convection else None)
 
 
 def build_model(algo: str, hyperparams: dict[str, Any], env: VecEnv, **kwargs: Any) -> BaseAlgorithm:
@@ -316,6 +358,7 @@ def train(args: argparse.Namespace, command: str = "") -> Path:
         hyperparams["env_kwargs"] = env_kwargs
     n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams["n_timesteps"])
     n_envs = int(hyperparams.get("n_envs", 1))
+    frame_stack = hyperparams.get("frame_stack")
 
     env_name = env_folder_name(args.env)
     log_path = Path(args.log_folder) / args.algo
@@ -325,24 +368,26 @@ def train(args: argparse.Namespace, command: str = "") -> Path:
     _write_yaml(params_path / "config.yml", hyperparams)
     _write_yaml(params_path / "args.yml", vars(args))
     (params_path / "command.txt").write_text(command)
-    print(f"{args.algo} on {args.env}, seed {args.seed}, {n_envs} env(s), {n_timesteps} timesteps; log path: {save_path}")
-
-    env = make_env(args.env, n_envs, args.seed, env_kwargs, monitor_dir=save_path)
+    env = make_env(args.env, n_envs, args.seed, env_kwargs, monitor_dir=save_path, frame_stack=frame_stack)
+    rows = f"{n_envs} env(s)" if env.num_envs == n_envs else f"{n_envs} flow(s) of {agents_per_flow(env)} agents"
+    print(f"{args.algo} on {args.env}, seed {args.seed}, {rows}, {n_timesteps} timesteps; log path: {save_path}")
     tensorboard_log = str(Path(args.tensorboard_log) / env_name) if args.tensorboard_log else None
     model = build_model(
         args.algo, hyperparams, env, seed=args.seed, verbose=args.verbose, device=args.device, tensorboard_log=tensorboard_log
     )
     callbacks: list[BaseCallback] = []
-    if args.save_freq > 0:  # frequencies count VecEnv steps, n_envs transitions each, as in rl-zoo3
-        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(save_path), verbose=1))
+    if args.save_freq > 0:  # frequencies count VecEnv steps, num_envs transitions each, as in rl-zoo3
+        callbacks.append(CheckpointCallback(max(args.save_freq // env.num_envs, 1), str(save_path), verbose=1))
     eval_env = None
     if args.eval_freq > 0:
-        eval_env = make_env(args.env, args.n_eval_envs, args.seed, env_kwargs)
+        eval_env = make_env(args.env, args.n_eval_envs, args.seed, env_kwargs, frame_stack=frame_stack)
         callbacks.append(
             EvalCallback(
                 eval_env,
-                n_eval_episodes=args.eval_episodes,
-                eval_freq=max(args.eval_freq // n_envs, 1),
+                # evaluate_policy counts episodes of rows: a flow's episode is N of them (a multiple of N
+                # gives all rows of a flow the same count), and mean_reward is the agents' mean return
+                n_eval_episodes=args.eval_episodes * agents_per_flow(eval_env),
+                eval_freq=max(args.eval_freq // env.num_envs, 1),
                 log_path=str(save_path),
                 best_model_save_path=str(save_path),
             )
@@ -408,6 +453,15 @@ def zoo_train(argv: list[str]) -> None:
 
     :param argv: rl-zoo3's own arguments (``--algo conv_td3 --env sb3_convection/RBC-v0 -conf FILE ...``).
     """
+    env_parser = argparse.ArgumentParser(add_help=False)
+    env_parser.add_argument("--env")
+    env_id = env_parser.parse_known_args(argv)[0].env
+    if env_id in MULTI_AGENT_ENVS:
+        # the zoo looks environments up in the Gymnasium registry and counts n_envs environments, not agent rows
+        raise ValueError(
+            f"{env_id} names this package's multi-agent VecEnv, which rl-zoo3 cannot build: "
+            "train it with python -m sb3_convection.train (without --zoo)"
+        )
     import rl_zoo3.train
 
     register_zoo_algorithms()
@@ -423,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sb3_convection.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
-    parser.add_argument("--env", default="sb3_convection/RBC-v0", help="Gymnasium id, the config section to read")
+    parser.add_argument("--env", default="sb3_convection/RBC-v0", help="Gymnasium or multi-agent id, the config section")
     parser.add_argument("-c", "-conf", "--conf-file", help="YAML config (default zoo_configs/<algo>.yml)")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override the config's n_timesteps")
     parser.add_argument("--seed", type=int, help="random seed (default: drawn at random and recorded)")
