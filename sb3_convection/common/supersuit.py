@@ -30,6 +30,8 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from sb3_convection.envs.vec_env import flow_seeds
+
 
 class TerminalStateWrapper(BaseParallelWrapper):
     """Puts ``state()`` at the end of an episode into every agent's info as ``terminal_state``.
@@ -69,9 +71,7 @@ class SuperSuitVecEnv(VecEnv):
         super().__init__(self.venv.num_envs, self.venv.observation_space, self.venv.action_space)
 
     def seed(self, seed: int | None = None) -> list[int | None]:
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + index // self.n_agents for index in range(self.num_envs)]
+        self._seeds = flow_seeds(seed, self.num_envs, self.n_agents)
         return self._seeds
 
     def global_states(self) -> np.ndarray:

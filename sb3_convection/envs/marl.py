@@ -30,7 +30,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from sb3_convection.envs.batch import ConvectionBatch, check_actions
 from sb3_convection.envs.rbc_env import action_space, observation_space, temperature_image
 from sb3_convection.envs.task import ConvectionTask
-from sb3_convection.envs.vec_env import BatchedVecEnv
+from sb3_convection.envs.vec_env import BatchedVecEnv, flow_seeds
 from sb3_convection.physics import FlowState
 
 MULTI_AGENT_DEFAULTS: dict[str, Any] = {"local_weight": 0.0015}
@@ -171,9 +171,7 @@ class MultiAgentConvectionVecEnv(BatchedVecEnv):
         self._full_observations = np.zeros((n_flows, *task.observation_shape), dtype=np.float32)
 
     def seed(self, seed: int | None = None) -> list[int | None]:
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        self._seeds = [seed + index // self.n_agents for index in range(self.num_envs)]
+        self._seeds = flow_seeds(seed, self.num_envs, self.n_agents)
         return self._seeds
 
     def global_states(self) -> np.ndarray:

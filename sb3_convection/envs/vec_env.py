@@ -17,6 +17,17 @@ from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.physics import FlowState
 
 
+def flow_seeds(seed: int | None, n_rows: int, rows_per_flow: int) -> list[int | None]:
+    """Seeds of the rows of a VecEnv whose flows span ``rows_per_flow`` rows: flow ``k`` gets ``seed + k``.
+
+    This is SuperSuit's convention for the copies of ``concat_vec_envs_v1``; ``None`` draws a seed, as SB3's
+    ``VecEnv.seed`` does.
+    """
+    if seed is None:
+        seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+    return [seed + row // rows_per_flow for row in range(n_rows)]
+
+
 class EnvView:
     """What ``get_attr``/``set_attr``/``env_method`` see of one environment of a batched VecEnv.
 
