@@ -11,7 +11,8 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PYTHON) || python3 -m venv $(VENV)
 	# torch first and exactly as pinned: an unpinned torch pulls a CUDA build of several GB
 	$(PIP) torch
-	$(PIP) --editable ".[dev]"
+	# the zoo extra too, so that the rl-zoo3 route is tested; users may leave it out
+	$(PIP) --editable ".[dev,zoo]"
 	touch $(STAMP)
 
 install: $(STAMP)
