@@ -202,3 +202,10 @@ def test_the_paper_task_in_a_batched_vec_env_of_sixteen():
     model = ConvTD3("CnnPolicy", env, buffer_size=1000, learning_starts=16, batch_size=16)
     model.learn(32)
     assert model.num_timesteps == 32 and model.replay_buffer.observations.shape[1:] == (16, 4, 32, 48)
+
+
+def test_progress_bar_and_tensorboard_logging(tmp_path):
+    env = RBCEnv(**SMALL, episode_length=4)
+    model = ConvTD3("CnnPolicy", env, buffer_size=100, learning_starts=4, batch_size=4, tensorboard_log=str(tmp_path))
+    model.learn(12, progress_bar=True)
+    assert list(tmp_path.glob("ConvTD3_1/events.out.tfevents.*"))
