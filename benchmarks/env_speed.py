@@ -54,7 +54,7 @@ class SolverRunner:
 
     def __init__(self, task: ConvectionTask, batch: int) -> None:
         self.task = task
-        self.solver = BoussinesqSolver(task.physics, batch, task.scheme, dtype=task.torch_dtype, compile=task.compile)
+        self.solver = BoussinesqSolver(task.physics, batch, task.time_scheme, dtype=task.torch_dtype, compile=task.compile)
         self.baseline = load_baseline(task.physics)
         self.actuation = WallActuation(task.nx, task.n_segments, dtype=task.torch_dtype)
         self.solver_steps = 0

@@ -85,7 +85,7 @@ class ConvectionBatch:
         self.batch_size = batch_size
         dtype = task.torch_dtype
         self.solver = BoussinesqSolver(
-            self.config, batch_size, task.scheme, device=task.device, dtype=dtype, compile=task.compile
+            self.config, batch_size, task.time_scheme, device=task.device, dtype=dtype, compile=task.compile
         )
         if task.baseline is not None:
             baseline, _ = FlowState.load(task.baseline, self.config)

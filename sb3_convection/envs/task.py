@@ -49,6 +49,8 @@ class ConvectionTask:
     :param random_shift: start each episode from the baseline shifted by a random whole number of cells
         in x (periodic), drawn from the environment's seeded generator.
     :param scheme: solver time scheme (``"ab2cn"``, ``"paper"``).
+    :param cfl: target Courant number of the solver's adaptive step; ``None`` keeps the scheme's default
+        (see :class:`~sb3_convection.physics.SchemeConfig`).
     :param dtype: solver precision, ``"float32"`` or ``"float64"``.
     :param device: torch device of the solver.
     :param compile: compile the solver step with ``torch.compile`` (about 10 s of warm-up, then 2-3x faster).
@@ -77,6 +79,7 @@ class ConvectionTask:
     observation_downsample: int = 2
     random_shift: bool = False
     scheme: str = "ab2cn"
+    cfl: float | None = None
     dtype: str = "float32"
     device: str = "cpu"
     compile: bool = True
@@ -98,7 +101,7 @@ class ConvectionTask:
             raise ValueError(f"observation_downsample={factor} must divide nx={self.nx} and ny={self.ny}")
         if not 0.0 <= self.local_weight <= 1.0:
             raise ValueError(f"local_weight must be in [0, 1], got {self.local_weight}")
-        SchemeConfig.preset(self.scheme)  # raises on an unknown scheme
+        _ = self.time_scheme  # raises on an unknown scheme or a bad Courant number
 
     @classmethod
     def from_kwargs(cls, defaults: dict[str, Any] | None = None, **kwargs: Any) -> ConvectionTask:
@@ -113,6 +116,10 @@ class ConvectionTask:
     @property
     def physics(self) -> RBCConfig:
         return RBCConfig(lx=self.lx, ly=self.ly, nx=self.nx, ny=self.ny, ra=self.ra, pr=self.pr)
+
+    @property
+    def time_scheme(self) -> SchemeConfig:
+        return SchemeConfig.preset(self.scheme, **({} if self.cfl is None else {"cfl": self.cfl}))
 
     @property
     def torch_dtype(self) -> torch.dtype:
