@@ -17,6 +17,7 @@ as one batch. They give the same transitions for the same seeds and actions.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ from pettingzoo import ParallelEnv
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_convection.envs.batch import ConvectionBatch, check_actions
+from sb3_convection.envs.batch import BatchStep, ConvectionBatch, check_actions
 from sb3_convection.envs.rbc_env import action_space, observation_space, temperature_image
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.envs.vec_env import BatchedVecEnv, flow_seeds
@@ -49,6 +50,12 @@ def agent_patches(observations: np.ndarray, columns: torch.Tensor) -> np.ndarray
     """``(B, C, h, w)`` full observations to ``(B, N, C, h, W)`` agent patches."""
     patches = observations[..., columns.numpy()]  # (B, C, h, N, W)
     return np.ascontiguousarray(np.moveaxis(patches, -2, 1))
+
+
+def agent_infos(flow_info: dict) -> list[dict]:
+    """One info per agent from a flow's info: the flow's values, and each agent's own ``local_nusselt``."""
+    shared = {key: value for key, value in flow_info.items() if key != "local_nusselt"}
+    return [{**shared, "local_nusselt": float(local)} for local in flow_info["local_nusselt"]]
 
 
 def patch_space(task: ConvectionTask) -> spaces.Box:
@@ -143,8 +150,7 @@ class RBCMarlEnv(ParallelEnv):
         return {agent: patches[j] for j, agent in enumerate(self.possible_agents)}
 
     def _infos(self, flow_info: dict) -> dict[str, dict]:
-        local = flow_info.pop("local_nusselt")
-        return {agent: {**flow_info, "local_nusselt": float(local[j])} for j, agent in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, agent_infos(flow_info), strict=True))
 
 
 class MultiAgentConvectionVecEnv(BatchedVecEnv):
@@ -181,7 +187,7 @@ class MultiAgentConvectionVecEnv(BatchedVecEnv):
     def reset(self) -> VecEnvObs:
         self._seed_flows(self._seeds[:: self.n_agents])
         self._full_observations = self._reset_flows(range(self.n_flows))
-        self.reset_infos = self._row_infos([self.batch.info(flow) for flow in range(self.n_flows)])
+        self.reset_infos = self._row_infos(range(self.n_flows))
         self._reset_seeds()
         self._reset_options()
         return self._rows(self._full_observations)
@@ -193,7 +199,7 @@ class MultiAgentConvectionVecEnv(BatchedVecEnv):
         self._actions = None
         result = self.batch.step(actions)
         rewards = self.task.reward(result.nusselt, result.local_nusselt).astype(np.float32).reshape(-1)
-        infos = self._row_infos([self.batch.info(flow, result) for flow in range(self.n_flows)])
+        infos = self._row_infos(range(self.n_flows), result)
         observations = self._rows(result.observation)
         self._full_observations = result.observation
         dones = np.repeat(result.truncated, self.n_agents)
@@ -202,27 +208,24 @@ class MultiAgentConvectionVecEnv(BatchedVecEnv):
         done_flows = np.flatnonzero(result.truncated)
         if len(done_flows):
             terminal_states = result.observation[done_flows]  # a copy (fancy indexing)
-            self._full_observations[done_flows] = self._reset_flows(done_flows)
-            fresh = self._rows(self._full_observations)
-            reset_infos = self._row_infos([self.batch.info(flow) for flow in range(self.n_flows)])
-            for flow, terminal_state in zip(done_flows, terminal_states, strict=True):
-                for row in range(flow * self.n_agents, (flow + 1) * self.n_agents):
-                    infos[row]["terminal_observation"] = observations[row].copy()
-                    infos[row]["terminal_state"] = terminal_state
-                    observations[row] = fresh[row]
-                    self.reset_infos[row] = reset_infos[row]
+            fresh = self._reset_flows(done_flows)
+            self._full_observations[done_flows] = fresh
+            fresh_rows, fresh_infos = self._rows(fresh), self._row_infos(done_flows)
+            rows = (done_flows[:, None] * self.n_agents + np.arange(self.n_agents)).reshape(-1)
+            for position, row in enumerate(rows):
+                infos[row]["terminal_observation"] = observations[row].copy()
+                infos[row]["terminal_state"] = terminal_states[position // self.n_agents]
+                self.reset_infos[row] = fresh_infos[position]
+            observations[rows] = fresh_rows
         return observations, rewards, dones, infos
 
     def _rows(self, full_observations: np.ndarray) -> np.ndarray:
         patches = agent_patches(full_observations, self._columns)
         return patches.reshape(-1, *patches.shape[2:])
 
-    def _row_infos(self, flow_infos: list[dict]) -> list[dict]:
-        rows = []
-        for info in flow_infos:
-            local = info.pop("local_nusselt")
-            rows.extend({**info, "local_nusselt": float(local[j])} for j in range(self.n_agents))
-        return rows
+    def _row_infos(self, flows: Iterable[int], step: BatchStep | None = None) -> list[dict]:
+        """The rows' infos of ``flows``, agent by agent (after ``step``, or after a reset)."""
+        return [info for flow in flows for info in agent_infos(self.batch.info(flow, step))]
 
 
 def make_marl_vec_env(

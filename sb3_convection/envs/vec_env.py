@@ -11,7 +11,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_convection.envs.batch import ConvectionBatch, check_actions
+from sb3_convection.envs.batch import ConvectionBatch
 from sb3_convection.envs.rbc_env import RBCEnv, action_space, observation_space, temperature_image
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.physics import FlowState
@@ -155,20 +155,19 @@ class ConvectionVecEnv(BatchedVecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        actions = check_actions(self._actions, (self.num_envs, self.task.n_segments))
+        result = self.batch.step(self._actions)  # checks the actions' shape and values
         self._actions = None
-        result = self.batch.step(actions)
         rewards = self.task.reward(result.nusselt).astype(np.float32)
         infos = [self.batch.info(index, result) for index in range(self.num_envs)]
+        for info, truncated in zip(infos, result.truncated, strict=True):
+            info["TimeLimit.truncated"] = bool(truncated)  # episodes end only by truncation
         observations = result.observation
         done = np.flatnonzero(result.truncated)
-        for index, info in enumerate(infos):
-            info["TimeLimit.truncated"] = bool(result.truncated[index])  # episodes end only by truncation
         if len(done):
-            for index in done:
-                infos[index]["terminal_observation"] = observations[index].copy()
+            terminal_observations = observations[done]  # a copy (fancy indexing)
             observations[done] = self._reset_flows(done)
-            for index in done:
+            for index, terminal_observation in zip(done, terminal_observations, strict=True):
+                infos[index]["terminal_observation"] = terminal_observation
                 self.reset_infos[index] = self.batch.info(index)
         return observations, rewards, result.truncated.copy(), infos
 
