@@ -1,6 +1,6 @@
 """Robustness and accuracy of the fast default solver at several target Courant numbers.
 
-    python benchmarks/solver_stability.py [--cfl 1.0 1.1 1.2 1.3] [--episode-time 300] [--output PATH]
+    python benchmarks/solver_stability.py [--cfl 1.0 1.1 1.2 1.3] [--cfl-limit C] [--episode-time 300] [--output PATH]
 
 For each target CFL (with the solver's drift re-planning) one compiled float32 batch of 32 environments
 runs an episode from the shipped baseline under the actuation scenarios below, one action every 1.5
@@ -18,6 +18,10 @@ max|v|/dy)`` of any step taken, the largest ``|u|`` and ``|v|``, and steps per t
 accuracy figure of ``benchmarks/solver_speed.py`` (max relative Nu(t) deviation from ``dt = 0.002``; limit
 1e-3), and the wall time per episode per environment (past the compilation; it depends on the machine's
 load). Writes a JSON file and a markdown table next to it.
+
+A step beyond the scheme's ``cfl_limit`` counts as divergence. With ``--cfl-limit`` raised, targets past the
+stable range run on, and the onset of the numerical instability shows as maxima of ``|u|`` and ``|v|`` above
+those of the stable targets (the physical flow is the same at every stable target).
 """
 
 from __future__ import annotations
@@ -47,6 +51,13 @@ ACCURACY_ACTIONS = 12  # as in solver_speed.py
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cfl", type=float, nargs="+", default=[1.0, 1.1, 1.2, 1.3], help="target Courant numbers")
+    parser.add_argument(
+        "--cfl-limit",
+        type=float,
+        default=None,
+        help="Courant number that counts as divergence (default: the scheme's); raise it to see where the flow "
+        "itself goes unstable",
+    )
     parser.add_argument("--episode-time", type=float, default=300.0, help="simulated time units per environment")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random actions")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
@@ -62,10 +73,10 @@ class InstrumentedSolver(BoussinesqSolver):
         self.max_courant = torch.zeros(self.batch_size, dtype=torch.float64)
         self.max_speed = torch.zeros(self.batch_size, 2, dtype=torch.float64)
 
-    def _controlled_step(self, fields, history, previous_dt, remaining, max_velocity, *args):
-        out = super()._controlled_step(fields, history, previous_dt, remaining, max_velocity, *args)
+    def _controlled_step(self, fields, history, plan, previous_dt, remaining, max_velocity, *args):
+        out = super()._controlled_step(fields, history, plan, previous_dt, remaining, max_velocity, *args)
         # the step just taken was planned from max_velocity, the flow before it; out[4] is the flow after it
-        dt, new_max_velocity = out[5], out[4].double()
+        dt, new_max_velocity = plan[1], out[4].double()
         velocity = max_velocity.double()
         courant = dt * (velocity[:, 0] / self.config.dx + velocity[:, 1] / self.config.dy)
         active = remaining > REMAINING_TOLERANCE
@@ -100,12 +111,11 @@ def scenario_layout() -> tuple[list[str], torch.Tensor, torch.Tensor]:
     return names, torch.cat(fixed), torch.tensor(switching)
 
 
-def run_batch(config: RBCConfig, cfl: float, episode_time: float, seed: int, compile_step: bool) -> dict:
-    """One episode of every scenario at target Courant number ``cfl``; per-environment records."""
+def run_batch(config: RBCConfig, scheme: SchemeConfig, episode_time: float, seed: int, compile_step: bool) -> dict:
+    """One episode of every scenario with ``scheme``; per-environment records."""
     names, fixed, switching = scenario_layout()
     batch = len(names)
     actuation = WallActuation(config.nx, N_SEGMENTS)
-    scheme = SchemeConfig.preset("ab2cn", cfl=cfl)
     baseline = load_baseline(config)
     solver = InstrumentedSolver(config, batch, scheme, dtype=torch.float32, compile=compile_step, state=baseline)
     solver.reset_records()
@@ -179,7 +189,8 @@ def accuracy(config: RBCConfig, cfl: float, reference: torch.Tensor) -> float:
 def markdown(summary: dict) -> str:
     lines = [
         f"Solver stability, 96x64, scheme ab2cn, float32, B={summary['batch_size']}, "
-        f"{summary['episode_time']:g} time units per environment, torch {summary['torch']}",
+        f"{summary['episode_time']:g} time units per environment, divergence beyond Courant {summary['cfl_limit']:g}, "
+        f"torch {summary['torch']}",
         "",
         "| CFL | scenario | envs | diverged | max Courant | max abs u | max abs v |",
         "|---|---|---|---|---|---|---|",
@@ -207,6 +218,10 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def scheme(cfl: float, cfl_limit: float | None) -> SchemeConfig:
+    return SchemeConfig.preset("ab2cn", cfl=cfl, **({} if cfl_limit is None else {"cfl_limit": cfl_limit}))
+
+
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
@@ -217,7 +232,7 @@ def main() -> None:
     by_cfl: dict[str, dict] = {}
     for cfl in args.cfl:
         print(f"CFL {cfl}: {args.episode_time:g} time units of every scenario ...", flush=True)
-        run = run_batch(config, cfl, args.episode_time, args.seed, not args.no_compile)
+        run = run_batch(config, scheme(cfl, args.cfl_limit), args.episode_time, args.seed, not args.no_compile)
         scenarios = summarise(run)
         by_cfl[f"{cfl:g}"] = {
             "scenarios": scenarios,
@@ -234,6 +249,7 @@ def main() -> None:
         "torch": torch.__version__,
         "batch_size": len(scenario_layout()[0]),
         "episode_time": args.episode_time,
+        "cfl_limit": scheme(1.0, args.cfl_limit).cfl_limit,
         "seed": args.seed,
         "by_cfl": by_cfl,
     }

@@ -33,8 +33,8 @@ def test_every_parameter_is_a_keyword():
     assert env.observation_space.shape == (3, 16, 24)
     with pytest.raises(ValueError, match="n_segmentz"):
         gym.make("sb3_convection/RBC-v0", n_segmentz=5)
-    faster = gym.make("sb3_convection/RBCSmall-v0", compile=False, cfl=1.2, scheme="ab2cn")
-    assert faster.unwrapped._batch.solver.scheme.cfl == 1.2
+    cautious = gym.make("sb3_convection/RBCSmall-v0", compile=False, cfl=0.8, scheme="ab2cn")
+    assert cautious.unwrapped._batch.solver.scheme.cfl == 0.8
     with pytest.raises(ValueError, match="cfl"):
         gym.make("sb3_convection/RBCSmall-v0", cfl=-1.0)
 

@@ -154,13 +154,13 @@ class SchemeConfig:
     :param name: ``"ab2cn"``: Adams-Bashforth 2 for advection, buoyancy and x-diffusion, Crank-Nicolson for the
         stiff y-diffusion (the fast default). ``"paper"``: Adams-Bashforth 2 for everything, as in the paper.
     :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step (it may drift up to
-        10 % above while the step is kept). 1.0 (so at most 1.1) changes the transient Nu by 1e-4 against a
-        ``dt = 0.002`` reference (``benchmarks/solver_speed.py``: 9.5e-5; 0.8 gives 4.4e-5 with 25 % more
-        steps). At Ra = 1e4, 32 environments under random, fixed and switching actuation at the amplitude
-        cap ran 300 time units each without a failure at targets 1.0 to 1.3 (steps up to Courant 1.43;
-        ``benchmarks/solver_stability.py``); a target of 1.45 tripped ``cfl_limit`` within 9 time units.
-        The default keeps that margin for stronger flows (higher Ra); 1.2 is 16 % fewer steps at Ra = 1e4
-        with a Nu error of 1.5e-4.
+        10 % above while the step is kept), near the stability limit: at Ra = 1e4, 32 environments under
+        random, fixed and switching actuation at the amplitude cap (``benchmarks/solver_stability.py``) ran
+        300 time units each without a failure at targets 1.0 to 1.3 (steps up to Courant 1.43); with the
+        ``cfl_limit`` guard lifted, targets from 1.4 on (Courant 1.54) let grid-scale velocity grow, and the
+        guard catches it. The default 1.2 (steps up to Courant 1.32) changes the transient Nu by 1.5e-4
+        against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``; 1.0 gives 9.5e-5 with 20 % more
+        steps). Flows stronger than the paper's (higher Ra) may need less.
     :param fourier: limit of the explicit Fourier number (``dt kappa (1/dx^2 + 1/dy^2)`` for ``"paper"``,
         ``dt kappa / dx^2`` for ``"ab2cn"``, with the largest diffusivity). AB2 is stable below 0.25.
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
@@ -172,7 +172,7 @@ class SchemeConfig:
     """
 
     name: SchemeName = "ab2cn"
-    cfl: float = 1.0
+    cfl: float = 1.2
     fourier: float = 0.2
     dt_max: float = 0.05
     fixed_dt: float | None = None

@@ -278,7 +278,7 @@ class BoussinesqSolver:
 
     def _plan_step(
         self, previous_dt: Tensor, remaining: Tensor, max_velocity: Tensor, planned_dt: Tensor
-    ) -> tuple[Tensor, ...]:
+    ) -> tuple[tuple[Tensor, ...], Tensor]:
         """Each environment's next step and its checks; pure function.
 
         An environment keeps its planned step while that stays within ``1 + CFL_DRIFT`` of the stable limit,
@@ -288,9 +288,9 @@ class BoussinesqSolver:
         :param remaining: ``(B,)`` float64 time left in the advance.
         :param max_velocity: ``(B, 2)`` max ``|u|`` and ``|v|``.
         :param planned_dt: ``(B,)`` float64 step planned so far (``inf`` before the first step of an advance).
-        :return: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, a ``(B,)``
-            failure code (see :data:`FAILURES`), the ``(B,)`` mask of re-planned environments and whether
-            there is any.
+        :return: the plan: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, a ``(B,)``
+            failure code (see :data:`FAILURES`) and the ``(B,)`` mask of re-planned environments; and the flags
+            ``(any failure, any re-planned)``.
         """
         scheme = self.scheme
         active = remaining > REMAINING_TOLERANCE
@@ -309,7 +309,8 @@ class BoussinesqSolver:
             )
             * active.long()
         )
-        return active, dt, dt.to(self.dtype), ratio.to(self.dtype), failure, replan, replan.any()
+        plan = (active, dt, dt.to(self.dtype), ratio.to(self.dtype), failure, replan)
+        return plan, torch.stack(((failure > 0).any(), replan.any()))
 
     def _implicit_inverses(self, dt: Tensor, replan: Tensor, inverses: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
         """The Crank-Nicolson inverses of u, v and the scalars, re-formed for the step ``dt`` where ``replan``.
@@ -344,14 +345,16 @@ class BoussinesqSolver:
         top_offset: Tensor,
         inverses: tuple[Tensor, ...],
         masked: bool,
-    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor, Tensor, Tensor, Tensor]:
-        """Take the planned step where time remains; pure function.
+    ) -> tuple:
+        """Take the planned step where time remains, and plan the next one; pure function.
+
+        Planning the next step here, from the new flow, saves a second compiled call per step.
 
         :param masked: some environment may have reached the end (``False`` when every one is known to run).
-        :return: fields, history, previous_dt, remaining, max_velocity and
-            ``(any time left, any failure, time left everywhere)``.
+        :return: fields, history, previous_dt, remaining, max_velocity, the next plan (see :meth:`_plan_step`)
+            and the flags ``(any time left, time left everywhere, any failure of the next plan, any re-planned)``.
         """
-        active, dt, step_dt, ratio, failure = plan
+        active, dt, step_dt, ratio = plan[:4]
         out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset, inverses)
         new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
 
@@ -362,52 +365,35 @@ class BoussinesqSolver:
 
         new_fields = tuple(keep_finished(n, o) for n, o in zip(new_fields, fields, strict=True))
         new_history = tuple(keep_finished(n, o) for n, o in zip(new_history, history, strict=True))
-        step = torch.where(active, dt, torch.zeros_like(dt))
-        new_remaining = remaining - step
+        new_previous_dt = torch.where(active, dt, previous_dt)
+        new_remaining = remaining - torch.where(active, dt, torch.zeros_like(dt))
+        new_max_velocity = keep_finished(new_max_velocity, max_velocity)
+        next_plan, plan_flags = self._plan_step(new_previous_dt, new_remaining, new_max_velocity, dt)
         still_running = new_remaining > REMAINING_TOLERANCE
-        flags = torch.stack((still_running.any(), (failure > 0).any(), still_running.all()))
-        return (
-            new_fields,
-            new_history,
-            torch.where(active, dt, previous_dt),
-            new_remaining,
-            keep_finished(new_max_velocity, max_velocity),
-            flags,
-        )
+        flags = torch.cat((torch.stack((still_running.any(), still_running.all())), plan_flags))
+        return new_fields, new_history, new_previous_dt, new_remaining, new_max_velocity, next_plan, flags
 
     def _controlled_step(
         self,
         fields: tuple[Tensor, ...],
         history: tuple[Tensor, ...],
+        plan: tuple[Tensor, ...],
         previous_dt: Tensor,
         remaining: Tensor,
         max_velocity: Tensor,
-        planned_dt: Tensor,
-        inverses: tuple[Tensor, ...],
         bottom_offset: Tensor,
         top_offset: Tensor,
+        inverses: tuple[Tensor, ...],
         masked: bool,
     ) -> tuple:
-        """One planned, checked and masked step; see :meth:`_plan_step` and :meth:`_masked_step`."""
-        # two compiled graphs: within one, inductor would recompute the (B,) plan inside every field loop
-        active, dt, step_dt, ratio, failure, replan, any_replan = self._plan_function(
-            previous_dt, remaining, max_velocity, planned_dt
+        """One planned step; see :meth:`_masked_step`."""
+        return self._physics_function(
+            fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset, inverses, masked
         )
-        if bool(any_replan):
-            inverses = self._implicit_inverses(dt, replan, inverses)
-        out = self._physics_function(
-            fields,
-            history,
-            (active, dt, step_dt, ratio, failure),
-            previous_dt,
-            remaining,
-            max_velocity,
-            bottom_offset,
-            top_offset,
-            inverses,
-            masked,
-        )
-        return (*out[:5], dt, inverses, failure, out[5])
+
+    def _initial_plan(self, *args: Tensor) -> tuple[tuple[Tensor, ...], Tensor]:
+        """The plan of an advance's first step; see :meth:`_plan_step`."""
+        return self._plan_function(*args)
 
     def advance(self, duration: float) -> int:
         """Integrate every environment by ``duration`` time units with adaptive steps.
@@ -431,31 +417,32 @@ class BoussinesqSolver:
         remaining = torch.full_like(start.time, float(duration))
         max_velocity = self.max_velocity()
         planned_dt = torch.full_like(remaining, math.inf)  # every environment plans its steps on the first
+        plan, plan_flags = self._call_compiled(self._initial_plan, previous_dt, remaining, max_velocity, planned_dt)
+        failed, any_replan = plan_flags.tolist()
         inverses: tuple[Tensor, ...] = ()
         steps = 0
         all_running = True
         while True:
-            (fields, history, previous_dt, new_remaining, max_velocity, planned_dt, inverses, failure, flags) = (
-                self._call_step(
-                    fields,
-                    history,
-                    previous_dt,
-                    remaining,
-                    max_velocity,
-                    planned_dt,
-                    inverses,
-                    bottom_offset,
-                    top_offset,
-                    not all_running,
-                )
+            if failed:
+                bad = plan[4] > 0
+                raise self._diverged(bad, FAILURES[int(plan[4][bad][0])], duration - remaining)
+            if any_replan:
+                inverses = self._implicit_inverses(plan[1], plan[5], inverses)
+            fields, history, previous_dt, remaining, max_velocity, plan, flags = self._call_compiled(
+                self._controlled_step,
+                fields,
+                history,
+                plan,
+                previous_dt,
+                remaining,
+                max_velocity,
+                bottom_offset,
+                top_offset,
+                inverses,
+                not all_running,
             )
             steps += 1
-            time_left, failed, all_running = flags.tolist()
-            if failed:
-                bad = failure > 0
-                reason = FAILURES[int(failure[bad][0])]
-                raise self._diverged(bad, reason, duration - remaining)
-            remaining = new_remaining
+            time_left, all_running, failed, any_replan = flags.tolist()
             if not time_left:
                 break
         scalars_finite = torch.isfinite(fields[2]).flatten(1).all(-1)
@@ -466,16 +453,17 @@ class BoussinesqSolver:
         )
         return steps
 
-    def _call_step(self, *args: Tensor | tuple[Tensor, ...] | bool) -> tuple:
+    def _call_compiled(self, function: Callable[..., tuple], *args: Tensor | tuple[Tensor, ...] | bool) -> tuple:
+        """Call ``function`` (a method that runs a compiled graph) and fall back to eager where compilation fails."""
         try:
-            return self._controlled_step(*args)
+            return function(*args)
         except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
             if not self.compiled:
                 raise
             warnings.warn(f"torch.compile failed, the solver runs eagerly: {error!r}", stacklevel=3)
             self._plan_function, self._physics_function = self._plan_step, self._masked_step
             self.compiled = False
-            return self._controlled_step(*args)
+            return function(*args)
 
     def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
         indices = torch.nonzero(bad).flatten().tolist()
