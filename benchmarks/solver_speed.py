@@ -1,6 +1,6 @@
 """Solver speed and accuracy: the paper's configuration against the fast default, side by side.
 
-    python benchmarks/solver_speed.py [--quick] [--device cpu|cuda] [--output PATH]
+    python benchmarks/solver_speed.py [--quick] [--device cpu|cuda] [--threads N] [--output PATH]
 
 * paper: scheme "paper" (explicit AB2) with 750 substeps per 1.5-unit action (dt = 0.002), float64,
   one environment, eager;
@@ -8,7 +8,8 @@
   compiled where torch.compile works, at several batch sizes.
 
 Speed: seconds of wall time per 300-time-unit episode per environment, measured over a shortened run
-from the shipped baseline and scaled, the median of repeats. Accuracy: the largest relative deviation
+from the shipped baseline and scaled, the median of repeats; the configurations take turns, one
+sample each per round. Accuracy: the largest relative deviation
 of Nu(t) (sampled every 0.5 time units) from a dt = 0.002 reference under one fixed, time-varying
 actuation sequence. Writes a JSON file and prints a markdown table.
 """
@@ -71,34 +72,42 @@ def make_solver(config, batch, scheme, dtype, device, compile_step):
     )
 
 
-def time_configuration(config, batch, scheme, dtype, device, compile_step, sim_time, repeats, profiles):
-    """Median wall seconds per episode per environment, steps per time unit and warm-up seconds."""
-    solver = make_solver(config, batch, scheme, dtype, device, compile_step)
-    start = time.perf_counter()
-    solver.set_bottom_temperature(profiles[0][None].expand(batch, -1))
-    solver.advance(ACTION_TIME / 10)  # compiles on the first step
-    synchronize(device)
-    warm_up = time.perf_counter() - start
-    samples, steps = [], 0
-    for repeat in range(repeats):
-        synchronize(device)
+class TimedConfiguration:
+    """One configuration, compiled and warmed up, whose samples are taken in turn with the others'."""
+
+    def __init__(self, config, batch, scheme, dtype, device, compile_step, sim_time, profiles):
+        self.batch, self.device, self.profiles = batch, device, profiles
+        self.n_actions = max(1, round(sim_time / ACTION_TIME))
+        self.solver = make_solver(config, batch, scheme, dtype, device, compile_step)
         start = time.perf_counter()
-        n_actions = max(1, round(sim_time / ACTION_TIME))
-        steps = 0
-        for action in range(n_actions):
-            profile = profiles[(repeat * n_actions + action) % len(profiles)]
-            solver.set_bottom_temperature(profile[None].expand(batch, -1))
-            steps += solver.advance(ACTION_TIME)
+        self.solver.set_bottom_temperature(profiles[0][None].expand(batch, -1))
+        self.solver.advance(ACTION_TIME / 10)  # compiles on the first step
         synchronize(device)
+        self.warm_up = time.perf_counter() - start
+        self.samples: list[float] = []
+        self.steps = 0
+
+    def sample(self) -> None:
+        """Time one shortened run and record it as seconds per episode per environment."""
+        synchronize(self.device)
+        start = time.perf_counter()
+        self.steps = 0
+        for action in range(self.n_actions):
+            profile = self.profiles[(len(self.samples) * self.n_actions + action) % len(self.profiles)]
+            self.solver.set_bottom_temperature(profile[None].expand(self.batch, -1))
+            self.steps += self.solver.advance(ACTION_TIME)
+        synchronize(self.device)
         elapsed = time.perf_counter() - start
-        samples.append(elapsed / (n_actions * ACTION_TIME) * EPISODE_TIME / batch)
-    return {
-        "seconds_per_episode_per_env": statistics.median(samples),
-        "samples": samples,
-        "steps_per_time_unit": steps / (max(1, round(sim_time / ACTION_TIME)) * ACTION_TIME),
-        "warm_up_seconds": warm_up,
-        "compiled": solver.compiled,
-    }
+        self.samples.append(elapsed / (self.n_actions * ACTION_TIME) * EPISODE_TIME / self.batch)
+
+    def result(self) -> dict:
+        return {
+            "seconds_per_episode_per_env": statistics.median(self.samples),
+            "samples": self.samples,
+            "steps_per_time_unit": self.steps / (self.n_actions * ACTION_TIME),
+            "warm_up_seconds": self.warm_up,
+            "compiled": self.solver.compiled,
+        }
 
 
 def nusselt_history(config, scheme, dtype, device, profiles):
@@ -119,24 +128,30 @@ def main() -> None:
     config = RBCConfig()
     default_batches = [1, 8, 32] if not device.startswith("cuda") else [1, 32, 256, 1024]
     batch_sizes = args.batch_sizes or default_batches
-    repeats = args.repeats or (1 if args.quick else 3)
+    repeats = args.repeats or (1 if args.quick else 7)
     paper_time = 0.3 if args.quick else 1.5
-    fast_time = 1.5 if args.quick else 6.0
+    fast_time = 1.5 if args.quick else 15.0
     n_accuracy_actions = 3 if args.quick else 12
     profiles = actuation_profiles(config, max(n_accuracy_actions, 8))
     paper_scheme = SchemeConfig.preset("paper", fixed_dt=PAPER_DT)
     fast_scheme = SchemeConfig.preset("ab2cn")
 
-    results: dict[str, dict] = {}
-    print("timing the paper's configuration ...", flush=True)
-    results["paper_ab2_dt0.002_f64_B1"] = time_configuration(
-        config, 1, paper_scheme, torch.float64, device, False, paper_time, repeats, profiles
-    )
-    for batch in batch_sizes:
-        print(f"timing the fast default at B={batch} ...", flush=True)
-        results[f"fast_ab2cn_f32_B{batch}"] = time_configuration(
-            config, batch, fast_scheme, torch.float32, device, not args.no_compile, fast_time, repeats, profiles
+    print("compiling and warming up ...", flush=True)
+    configurations = {
+        "paper_ab2_dt0.002_f64_B1": TimedConfiguration(
+            config, 1, paper_scheme, torch.float64, device, False, paper_time, profiles
         )
+    }
+    for batch in batch_sizes:
+        configurations[f"fast_ab2cn_f32_B{batch}"] = TimedConfiguration(
+            config, batch, fast_scheme, torch.float32, device, not args.no_compile, fast_time, profiles
+        )
+    # the configurations take turns, so that a change in the machine's load affects them alike
+    for repeat in range(repeats):
+        print(f"round {repeat + 1} of {repeats} ...", flush=True)
+        for timed in configurations.values():
+            timed.sample()
+    results = {name: timed.result() for name, timed in configurations.items()}
 
     print("accuracy against the dt = 0.002 reference ...", flush=True)
     accuracy_profiles = profiles[:n_accuracy_actions]

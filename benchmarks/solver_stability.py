@@ -180,9 +180,9 @@ def accuracy_profiles(config: RBCConfig) -> list[torch.Tensor]:
     return actuation_profiles(config, max(ACCURACY_ACTIONS, 8))[:ACCURACY_ACTIONS]
 
 
-def accuracy(config: RBCConfig, cfl: float, reference: torch.Tensor) -> float:
+def accuracy(config: RBCConfig, scheme: SchemeConfig, reference: torch.Tensor) -> float:
     """Max relative Nu(t) deviation from the ``dt = 0.002`` ``reference``, as in ``benchmarks/solver_speed.py``."""
-    history = nusselt_history(config, SchemeConfig.preset("ab2cn", cfl=cfl), torch.float32, "cpu", accuracy_profiles(config))
+    history = nusselt_history(config, scheme, torch.float32, "cpu", accuracy_profiles(config))
     return ((history - reference).abs() / reference).max().item()
 
 
@@ -232,7 +232,8 @@ def main() -> None:
     by_cfl: dict[str, dict] = {}
     for cfl in args.cfl:
         print(f"CFL {cfl}: {args.episode_time:g} time units of every scenario ...", flush=True)
-        run = run_batch(config, scheme(cfl, args.cfl_limit), args.episode_time, args.seed, not args.no_compile)
+        fast_scheme = scheme(cfl, args.cfl_limit)
+        run = run_batch(config, fast_scheme, args.episode_time, args.seed, not args.no_compile)
         scenarios = summarise(run)
         by_cfl[f"{cfl:g}"] = {
             "scenarios": scenarios,
@@ -241,7 +242,7 @@ def main() -> None:
             "steps_per_time_unit": run["steps_per_time_unit"],
             "seconds_per_episode_per_env": run["seconds_per_episode_per_env"],
             "compiled": run["compiled"],
-            "max_rel_nu_error": accuracy(config, cfl, reference),
+            "max_rel_nu_error": accuracy(config, fast_scheme, reference),
         }
     summary = {
         "device_name": platform.processor() or platform.machine(),

@@ -63,6 +63,9 @@ from sb3_convection.physics.state import FlowState, SimulationDiverged
 
 Tensor = torch.Tensor
 
+# inductor reports that it leaves the FFTs' complex tensors to ATen, which is the intended split here
+warnings.filterwarnings("ignore", message="Torchinductor does not support code generation for complex operators")
+
 
 def _wall_sign(kind: str) -> float:
     return -1.0 if kind == "dirichlet" else 1.0
