@@ -8,6 +8,7 @@ import torch
 from sb3_convection.physics.config import RBCConfig
 from sb3_convection.physics.linear_solvers import (
     ImplicitYDiffusion,
+    MirrorHalves,
     PoissonSolver,
     cell_centred_second_difference,
     face_second_difference,
@@ -26,6 +27,22 @@ def test_poisson_solver_inverts_the_projection_laplacian():
     laplacian = divergence(gradient_x(psi, config.dx), grad_v, config.dx, config.dy)
     solver = PoissonSolver(config.nx, config.ny, config.dx, config.dy, torch.float64, "cpu")
     torch.testing.assert_close(solver.solve(laplacian), psi, rtol=0, atol=1e-11)
+
+
+def test_mirror_halves_are_an_orthonormal_block_diagonalisation():
+    mirror = MirrorHalves(8)
+    x = torch.randn(3, 8, 5, dtype=torch.float64)
+    halves = mirror.split(x)
+    assert halves.shape == (3, 2, 4, 5)
+    torch.testing.assert_close(mirror.merge(halves), x, rtol=0, atol=1e-14)
+    torch.testing.assert_close(halves.square().sum(), x.square().sum())  # orthonormal: norms are kept
+    matrix = cell_centred_second_difference(8, 0.25, 1.0, 1.0)
+    # the blocks act on the halves as the matrix acts on the rows
+    torch.testing.assert_close(mirror.merge(mirror.blocks(matrix) @ halves), matrix @ x, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="reflection"):
+        mirror.blocks(cell_centred_second_difference(8, 0.25, -1.0, 1.0))
+    with pytest.raises(ValueError, match="even"):
+        MirrorHalves(7)
 
 
 @pytest.mark.parametrize("signs", [(-1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)])

@@ -7,8 +7,15 @@ Both act on whole batches with precomputed factors and no Python loop over rows 
   environment's step size ``a`` is formed once per step size (a step is held for many steps, see
   :meth:`BoussinesqSolver.advance`), and a solve is then one small matrix product per environment;
 * the pressure equation is diagonal in x after an FFT (the periodic 3-point Laplacian has eigenvalues
-  ``-4 sin^2(pi k / nx) / dx^2``), and per wavenumber ``k`` the y part uses the same eigenvectors:
-  ``psi_k = Q ((Q^T r_k) / (lambda + lambda_k))``.
+  ``-4 sin^2(pi k / nx) / dx^2``), and per wavenumber ``k`` the y part uses the eigenvectors of the Neumann
+  matrix: ``psi_k = Q ((Q^T r_k) / (lambda + lambda_k))``. The x and y transforms commute, and the y transform
+  is the same for every environment, so it comes first (and last), as one product over the whole batch.
+  The Neumann matrix is symmetric under the reflection about the mid-plane, so in the basis of even and
+  odd parts (:class:`MirrorHalves`) it splits into two half-size blocks, and each transform is two
+  half-size products: a quarter of the arithmetic of a dense one.
+
+The implicit y-diffusion is not split the same way: the split reads the right-hand side at two rows,
+which the compiled step then computes twice, and that costs more than the halved product saves.
 """
 
 from __future__ import annotations
@@ -39,6 +46,38 @@ def cell_centred_second_difference(n: int, dy: float, bottom_sign: float, top_si
 def face_second_difference(n: int, dy: float) -> Tensor:
     """y second difference at the ``n`` interior faces between two walls with homogeneous Dirichlet values."""
     return cell_centred_second_difference(n, dy, 0.0, 0.0)
+
+
+class MirrorHalves:
+    """Orthonormal even and odd parts of an even number ``n`` of rows (dimension -2) about the middle.
+
+    :meth:`split` maps ``(..., n, k)`` to ``(..., 2, n/2, k)``: the even part ``(x_j + x_{n-1-j}) / sqrt(2)`` and
+    the odd part ``(x_j - x_{n-1-j}) / sqrt(2)``, ``j < n/2``. :meth:`merge` is its inverse. A matrix that
+    commutes with the reflection (the same boundary condition at both ends) is block diagonal in this basis
+    (:meth:`blocks`).
+
+    :param n: number of rows, even.
+    """
+
+    def __init__(self, n: int) -> None:
+        if n % 2:
+            raise ValueError(f"the number of rows must be even, got {n}")
+        self.half = n // 2
+
+    def split(self, x: Tensor) -> Tensor:
+        low, high = x[..., : self.half, :], x[..., self.half :, :].flip(-2)
+        return torch.stack((low + high, low - high), dim=-3) * math.sqrt(0.5)
+
+    def merge(self, halves: Tensor) -> Tensor:
+        even, odd = halves[..., 0, :, :], halves[..., 1, :, :]
+        return torch.cat((even + odd, (even - odd).flip(-2)), dim=-2) * math.sqrt(0.5)
+
+    def blocks(self, matrix: Tensor) -> Tensor:
+        """``(2, n/2, n/2)``: the even and odd blocks of an ``(n, n)`` matrix that commutes with the reflection."""
+        if not torch.allclose(matrix, matrix.flip(-2, -1), rtol=0, atol=1e-12 * float(matrix.abs().max())):
+            raise ValueError("the matrix does not commute with the reflection about the middle")
+        basis = self.split(torch.eye(2 * self.half, dtype=matrix.dtype, device=matrix.device))  # (2, n/2, n)
+        return basis @ matrix @ basis.transpose(-1, -2)
 
 
 class ImplicitYDiffusion:
@@ -86,22 +125,25 @@ class PoissonSolver:
 
     def __init__(self, nx: int, ny: int, dx: float, dy: float, dtype: torch.dtype, device: torch.device | str) -> None:
         self.nx = nx
-        eigenvalues, eigenvectors = torch.linalg.eigh(cell_centred_second_difference(ny, dy, 1.0, 1.0))
+        self.mirror = MirrorHalves(ny)
+        eigenvalues, eigenvectors = torch.linalg.eigh(self.mirror.blocks(cell_centred_second_difference(ny, dy, 1.0, 1.0)))
         wavenumbers = torch.arange(nx // 2 + 1, dtype=torch.float64)
         x_eigenvalues = -4.0 * torch.sin(math.pi * wavenumbers / nx) ** 2 / dx**2
-        denominator = eigenvalues[:, None] + x_eigenvalues[None, :]
-        # the constant mode (k = 0 and the null vector of the Neumann matrix) is the free constant of psi
+        denominator = eigenvalues[..., None] + x_eigenvalues  # (2, ny/2, nkx)
+        # the constant mode (k = 0 and the null vector of the Neumann matrix, which is even) is the free constant of psi
         null_mode = denominator.abs() < 1e-8 / min(dx, dy) ** 2
         inverse = torch.where(null_mode, torch.zeros_like(denominator), 1.0 / denominator)
-        self.inverse = inverse.unsqueeze(-1).to(dtype=dtype, device=device)  # (ny, nkx, 1) over (re, im)
+        self.inverse = inverse[:, :, None, :, None].to(dtype=dtype, device=device)  # (2, ny/2, 1, nkx, 1) over (re, im)
         self.eigenvectors = eigenvectors.to(dtype=dtype, device=device).contiguous()
-        self.eigenvectors_t = eigenvectors.T.to(dtype=dtype, device=device).contiguous()
+        self.eigenvectors_t = eigenvectors.transpose(-1, -2).to(dtype=dtype, device=device).contiguous()
 
     def solve(self, rhs: Tensor) -> Tensor:
         """:param rhs: ``(..., ny, nx)``. :return: ``psi`` of the same shape."""
-        spectrum = torch.view_as_real(torch.fft.rfft(rhs, dim=-1))  # (..., ny, nkx, 2)
-        shape = spectrum.shape
-        flat = spectrum.reshape(*shape[:-2], shape[-2] * 2)
-        modal = torch.matmul(self.eigenvectors_t, flat).reshape(shape) * self.inverse
-        solved = torch.matmul(self.eigenvectors, modal.reshape(*shape[:-2], shape[-2] * 2)).reshape(shape)
-        return torch.fft.irfft(torch.view_as_complex(solved.contiguous()), n=self.nx, dim=-1)
+        lead, plane = rhs.shape[:-2], rhs.shape[-2:]
+        halves = self.mirror.split(rhs.reshape(-1, *plane)).permute(1, 2, 0, 3)  # (2, ny/2, N, nx) for N fields
+        shape = halves.shape
+        modal = torch.matmul(self.eigenvectors_t, halves.reshape(*shape[:2], -1)).reshape(shape)
+        spectrum = torch.view_as_real(torch.fft.rfft(modal, dim=-1)) * self.inverse
+        solved = torch.fft.irfft(torch.view_as_complex(spectrum.contiguous()), n=self.nx, dim=-1)
+        psi = torch.matmul(self.eigenvectors, solved.reshape(*shape[:2], -1)).reshape(shape)
+        return self.mirror.merge(psi.permute(2, 0, 1, 3)).reshape(*lead, *plane)
