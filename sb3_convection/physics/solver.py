@@ -129,8 +129,11 @@ class BoussinesqSolver:
         self._plan_function: Callable[..., tuple] = self._plan_step
         self._physics_function: Callable[..., tuple] = self._masked_step
         if self.compiled:
-            self._plan_function = torch.compile(self._plan_step, dynamic=False)
-            self._physics_function = torch.compile(self._masked_step, dynamic=False)
+            # a C++ wrapper around the generated kernels instead of a Python one: about 20 % faster per step at
+            # B = 1 and 4 % at B = 32 (side by side in one process), for about 12 s more on a cold first compile
+            options = {"cpp_wrapper": True}
+            self._plan_function = torch.compile(self._plan_step, dynamic=False, options=options)
+            self._physics_function = torch.compile(self._masked_step, dynamic=False, options=options)
 
     def __getstate__(self) -> dict:
         # compiled graphs do not pickle (copies of environments are made by pickling); they are rebuilt
