@@ -1,6 +1,6 @@
 """Robustness and accuracy of the fast default solver at several target Courant numbers.
 
-    python benchmarks/solver_stability.py [--cfl 1.0 1.1 1.2 1.3] [--cfl-limit C] [--episode-time 300] [--output PATH]
+    python benchmarks/solver_stability.py [--cfl 1.0 1.1 1.2 1.25 1.3] [--cfl-limit C] [--episode-time 300] [--output PATH]
 
 For each target CFL (with the solver's drift re-planning) one compiled float32 batch of 32 environments
 runs an episode from the shipped baseline under the actuation scenarios below, one action every 1.5
@@ -50,7 +50,7 @@ ACCURACY_ACTIONS = 12  # as in solver_speed.py
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--cfl", type=float, nargs="+", default=[1.0, 1.1, 1.2, 1.3], help="target Courant numbers")
+    parser.add_argument("--cfl", type=float, nargs="+", default=[1.0, 1.1, 1.2, 1.25, 1.3], help="target Courant numbers")
     parser.add_argument(
         "--cfl-limit",
         type=float,
@@ -225,6 +225,9 @@ def scheme(cfl: float, cfl_limit: float | None) -> SchemeConfig:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
+    # each target Courant number is a graph of its own (two, with the masked end of an advance): more than
+    # dynamo's default of 8 per function would leave the later targets to run eagerly
+    torch._dynamo.config.recompile_limit = max(8, 2 * len(args.cfl) + 2)
     config = RBCConfig()
     print("Nu(t) reference at dt = 0.002 ...", flush=True)
     paper = SchemeConfig.preset("paper", fixed_dt=PAPER_DT)

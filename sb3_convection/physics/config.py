@@ -156,11 +156,12 @@ class SchemeConfig:
     :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step (it may drift up to
         10 % above while the step is kept), near the stability limit: at Ra = 1e4, 32 environments under
         random, fixed and switching actuation at the amplitude cap (``benchmarks/solver_stability.py``) ran
-        300 time units each without a failure at targets 1.0 to 1.3 (steps up to Courant 1.43); with the
-        ``cfl_limit`` guard lifted, targets from 1.4 on (Courant 1.54) let grid-scale velocity grow, and the
-        guard catches it. The default 1.2 (steps up to Courant 1.32) changes the transient Nu by 1.5e-4
-        against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``; 1.0 gives 9.5e-5 with 20 % more
-        steps). Flows stronger than the paper's (higher Ra) may need less.
+        300 time units each without a failure and with the same velocity maxima at targets 1.0 to 1.3
+        (steps up to Courant 1.43); with the ``cfl_limit`` guard lifted, grid-scale velocity grows from a
+        target of 1.4 on (Courant 1.54), and the guard catches it. The default 1.25 (steps up to Courant
+        1.375) changes the transient Nu by 1.6e-4 against a ``dt = 0.002`` reference
+        (``benchmarks/solver_speed.py``; 1.0 gives 9.5e-5 with 24 % more steps). Flows stronger than the
+        paper's (higher Ra) may need less.
     :param fourier: limit of the explicit Fourier number (``dt kappa (1/dx^2 + 1/dy^2)`` for ``"paper"``,
         ``dt kappa / dx^2`` for ``"ab2cn"``, with the largest diffusivity). AB2 is stable below 0.25.
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
@@ -172,7 +173,7 @@ class SchemeConfig:
     """
 
     name: SchemeName = "ab2cn"
-    cfl: float = 1.2
+    cfl: float = 1.25
     fourier: float = 0.2
     dt_max: float = 0.05
     fixed_dt: float | None = None

@@ -28,6 +28,7 @@ independent simulations that only share the tensor operations.
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from collections.abc import Callable
@@ -63,8 +64,10 @@ from sb3_convection.physics.state import FlowState, SimulationDiverged
 
 Tensor = torch.Tensor
 
-# inductor reports that it leaves the FFTs' complex tensors to ATen, which is the intended split here
+# inductor reports that it leaves the FFTs' complex tensors to ATen and, behind the C++ wrapper, that it calls
+# the inverse FFT through its generic operator path: both are the intended split here, not a problem to report
 warnings.filterwarnings("ignore", message="Torchinductor does not support code generation for complex operators")
+logging.getLogger("torch._inductor.ir").addFilter(lambda record: "missing a c-shim" not in record.getMessage())
 
 
 def _wall_sign(kind: str) -> float:
