@@ -132,9 +132,10 @@ class BoussinesqSolver:
         self._plan_function: Callable[..., tuple] = self._plan_step
         self._physics_function: Callable[..., tuple] = self._masked_step
         if self.compiled:
-            # a C++ wrapper around the generated kernels instead of a Python one: about 20 % faster per step at
-            # B = 1 and 4 % at B = 32 (side by side in one process), for about 12 s more on a cold first compile
-            options = {"cpp_wrapper": True}
+            # on CPU, a C++ wrapper around the generated kernels instead of a Python one: about 20 % faster per
+            # step at B = 1 and 4 % at B = 32 (side by side in one process), for about 12 s more on a cold first
+            # compile; elsewhere it is unmeasured
+            options = {"cpp_wrapper": self.device.type == "cpu"}
             self._plan_function = torch.compile(self._plan_step, dynamic=False, options=options)
             self._physics_function = torch.compile(self._masked_step, dynamic=False, options=options)
 
