@@ -33,6 +33,7 @@ from sb3_convection.envs import ConvectionVecEnv, RBCEnv
 from sb3_convection.envs.actuation import WallActuation
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.physics import BoussinesqSolver, load_baseline
+from results_io import save_results
 
 OVERHEAD_TARGET = 0.10
 
@@ -174,11 +175,7 @@ def main() -> None:
         "overhead_target": OVERHEAD_TARGET,
         "rows": rows,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2))
-    table = markdown(results)
-    args.output.with_suffix(".md").write_text(table + "\n")
-    print(table)
+    save_results(args.output, results, markdown(results))
 
 
 if __name__ == "__main__":

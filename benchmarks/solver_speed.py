@@ -17,7 +17,6 @@ actuation sequence. Writes a JSON file and prints a markdown table.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import statistics
@@ -30,6 +29,7 @@ from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
 from sb3_convection.physics.diagnostics import nusselt
 from sb3_convection.physics.solver import BoussinesqSolver
+from results_io import save_results
 
 EPISODE_TIME = 300.0
 ACTION_TIME = 1.5
@@ -187,9 +187,6 @@ def main() -> None:
         "accuracy_simulated_time": n_accuracy_actions * ACTION_TIME,
         "details": results,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(summary, indent=2) + "\n")
-
     lines = [
         f"Solver speed, 96x64, {summary['device_name']} ({device}), {summary['threads']} thread(s), torch {torch.__version__}",
         "",
@@ -204,9 +201,7 @@ def main() -> None:
         )
     lines += ["", "| accuracy (max relative Nu(t) deviation from dt = 0.002) | value |", "|---|---|"]
     lines += [f"| {name} | {value:.2e} |" for name, value in errors.items()]
-    table = "\n".join(lines)
-    print(table)
-    args.output.with_suffix(".md").write_text(table + "\n")
+    save_results(args.output, summary, "\n".join(lines))
 
 
 if __name__ == "__main__":

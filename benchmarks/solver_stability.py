@@ -27,7 +27,6 @@ those of the stable targets (the physical flow is the same at every stable targe
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import time
@@ -40,6 +39,7 @@ from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
 from sb3_convection.physics.solver import REMAINING_TOLERANCE, BoussinesqSolver
 from sb3_convection.physics.state import SimulationDiverged
+from results_io import save_results
 from solver_speed import PAPER_DT, actuation_profiles, nusselt_history
 
 ACTION_TIME = 1.5
@@ -257,11 +257,7 @@ def main() -> None:
         "seed": args.seed,
         "by_cfl": by_cfl,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(summary, indent=2) + "\n")
-    table = markdown(summary)
-    print(table)
-    args.output.with_suffix(".md").write_text(table + "\n")
+    save_results(args.output, summary, markdown(summary))
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.rbc_env import action_space, observation_space
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.maddpg import MADDPG
+from results_io import save_results
 
 POLICIES = ("CnnPolicy", "CnnGruPolicy")
 
@@ -205,11 +206,7 @@ def main() -> None:
         "maddpg_batch_size": args.maddpg_batch_size,
         "maddpg_updates": maddpg_updates,
     }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(results, indent=2))
-    table = markdown(results)
-    args.output.with_suffix(".md").write_text(table + "\n")
-    print(table)
+    save_results(args.output, results, markdown(results))
 
 
 if __name__ == "__main__":
