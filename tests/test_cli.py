@@ -17,7 +17,7 @@ from sb3_convection.common.action_losses import ActionPenalties
 from sb3_convection.common.noise import DecayingNormalActionNoise
 from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.controllers import evaluate_multi_agent
-from sb3_convection.experiments import evaluation, training
+from sb3_convection.experiments import config, env_factory, evaluation, training, zoo
 
 CONFIGS = Path(__file__).parents[1] / "zoo_configs"
 SMALL = "sb3_convection/RBCSmall-v0"
@@ -50,10 +50,10 @@ def td3_run(tmp_path_factory) -> Path:
 
 def test_train_writes_the_model_config_checkpoints_and_logs(td3_run):
     params = td3_run / "sb3_convection-RBCSmall-v0"
-    config = yaml.safe_load((params / "config.yml").read_text())
-    assert config["learning_starts"] == 40  # the -params override
-    assert config["env_kwargs"] == {"compile": False}
-    assert config["noise_type"] == "decaying-normal" and config["policy"] == "MlpPolicy"
+    saved = yaml.safe_load((params / "config.yml").read_text())
+    assert saved["learning_starts"] == 40  # the -params override
+    assert saved["env_kwargs"] == {"compile": False}
+    assert saved["noise_type"] == "decaying-normal" and saved["policy"] == "MlpPolicy"
     args = yaml.safe_load((params / "args.yml").read_text())
     assert (args["algo"], args["env"], args["seed"], args["n_timesteps"]) == ("td3", SMALL, 0, 120)
     assert "--algo td3" in (params / "command.txt").read_text()
@@ -135,7 +135,7 @@ def test_zoo_registration_adds_our_algorithms():
     from sb3_convection.conv_td3 import ConvTD3
     from sb3_convection.maddpg import MADDPG
 
-    training.register_zoo_algorithms()
+    zoo.register_zoo_algorithms()
     assert ALGOS["conv_td3"] is ConvTD3 and ALGOS["maddpg"] is MADDPG
     assert ALGOS["recurrent_ppo"] is RecurrentPPO
     assert ALGOS["td3"] is TD3  # the zoo's own entries are left alone
@@ -159,17 +159,17 @@ def test_zoo_registration_adds_our_algorithms():
 def test_bad_hyperparameters_are_rejected_by_name(tmp_path, algo, change, named):
     env_id = small_env_id(algo)
     section = {**yaml.safe_load((CONFIGS / f"{algo}.yml").read_text())[env_id], **change}
-    config = tmp_path / "config.yml"
-    config.write_text(yaml.safe_dump({env_id: section}))
+    config_file = tmp_path / "config.yml"
+    config_file.write_text(yaml.safe_dump({env_id: section}))
     with pytest.raises(ValueError, match=named):
-        training.load_hyperparameters(algo, env_id, config)
+        config.load_hyperparameters(algo, env_id, config_file)
 
 
 def test_the_command_line_rejects_an_unknown_key_before_creating_a_run(tmp_path):
     with pytest.raises(ValueError, match="learning_rat"):
         train_small("td3", tmp_path, "-params", "learning_rat:0.1")
     with pytest.raises(ValueError, match="no section 'CartPole-v1'"):
-        training.load_hyperparameters("td3", "CartPole-v1", CONFIGS / "td3.yml")
+        config.load_hyperparameters("td3", "CartPole-v1", CONFIGS / "td3.yml")
     assert not (tmp_path / "td3").exists()
 
 
@@ -187,13 +187,13 @@ def test_schedules_and_python_strings_are_read_as_in_the_zoo():
         "policy_kwargs": "dict(net_arch=[8], activation_fn=nn.Tanh)",
         "train_freq": [1, "episode"],
     }
-    kwargs = training.model_kwargs("td3", section, env)
+    kwargs = config.model_kwargs("td3", section, env)
     assert kwargs["learning_rate"](1.0) == pytest.approx(1e-3) and kwargs["learning_rate"](0.0) == 0.0
     assert kwargs["policy_kwargs"] == {"net_arch": [8], "activation_fn": nn.Tanh}
     assert kwargs["train_freq"] == (1, "episode")
     with pytest.raises(ValueError, match="learning_rate"):
-        training.model_kwargs("td3", {**section, "learning_rate": "1e-3"}, env)  # YAML's bare 1e-3 is a string
-    assert training.parse_value("lin_1e-3") == "lin_1e-3" and training.parse_value("[64, 64]") == [64, 64]
+        config.model_kwargs("td3", {**section, "learning_rate": "1e-3"}, env)  # YAML's bare 1e-3 is a string
+    assert config.parse_value("lin_1e-3") == "lin_1e-3" and config.parse_value("[64, 64]") == [64, 64]
 
 
 def config_sections() -> list[tuple[str, str]]:
@@ -204,8 +204,8 @@ def test_every_config_is_an_algorithm_with_both_environments():
     names = sorted(path.stem for path in CONFIGS.glob("*.yml"))
     assert names == ["conv_td3", "maddpg", "ppo", "recurrent_ppo", "sac", "td3"]
     for name in names:
-        assert name in training.ALGORITHMS
-        env_ids = sorted(training.MULTI_AGENT_ENVS) if name == "maddpg" else sorted(ENV_IDS)
+        assert name in config.ALGORITHMS
+        env_ids = sorted(env_factory.MULTI_AGENT_ENVS) if name == "maddpg" else sorted(ENV_IDS)
         assert sorted(yaml.safe_load((CONFIGS / f"{name}.yml").read_text())) == env_ids
 
 
@@ -213,11 +213,13 @@ def test_every_config_is_an_algorithm_with_both_environments():
 def test_every_config_section_builds_its_model(algo, env_id):
     section = yaml.safe_load((CONFIGS / f"{algo}.yml").read_text())[env_id]
     tiny = {"buffer_size": 1000} if "buffer_size" in section else {}  # the replay buffer is the only large part
-    hyperparams = training.load_hyperparameters(algo, env_id, CONFIGS / f"{algo}.yml", tiny)
-    env = training.make_env(env_id, hyperparams.get("n_envs", 1), 0, {**hyperparams.get("env_kwargs", {}), "compile": False})
-    model = training.build_model(algo, hyperparams, env, seed=0, device="cpu")
-    assert isinstance(model, training.algorithm_class(algo))
-    rows_per_env = 10 if env_id in training.MULTI_AGENT_ENVS else 1  # one row per agent
+    hyperparams = config.load_hyperparameters(algo, env_id, CONFIGS / f"{algo}.yml", tiny)
+    env = env_factory.make_env(
+        env_id, hyperparams.get("n_envs", 1), 0, {**hyperparams.get("env_kwargs", {}), "compile": False}
+    )
+    model = config.build_model(algo, hyperparams, env, seed=0, device="cpu")
+    assert isinstance(model, config.algorithm_class(algo))
+    rows_per_env = 10 if env_id in env_factory.MULTI_AGENT_ENVS else 1  # one row per agent
     assert model.n_envs == hyperparams.get("n_envs", 1) * rows_per_env
     for key in ("gamma", "batch_size", "tau", "n_steps", "n_epochs", "learning_starts", "max_grad_norm", "sequence_length"):
         if key in hyperparams:
@@ -240,14 +242,14 @@ def test_the_conv_td3_config_holds_the_papers_hyperparameters():
     table_2 = {"zero_mean_coef": 2.0, "spatial_smoothness_coef": 0.02, "temporal_smoothness_coef": 0.025, "energy_coef": 0.1}
     section_3 = {"n_timesteps": 350 * 200, "sequence_length": 16, "burn_in": 4, "policy": "CnnGruPolicy"}
     assert {key: paper[key] for key in {**table_1, **table_2, **section_3}} == {**table_1, **table_2, **section_3}
-    kwargs = training.model_kwargs("conv_td3", paper, make_convection_vec_env(SMALL, 1, compile=False))
+    kwargs = config.model_kwargs("conv_td3", paper, make_convection_vec_env(SMALL, 1, compile=False))
     assert kwargs["policy_kwargs"]["hidden_size"] == 64
 
 
 def test_other_gymnasium_environments_train_on_sb3_vec_envs_but_are_not_evaluated():
-    env = training.make_env("Pendulum-v1", 2, 0, {})
-    assert type(env).__name__ == "DummyVecEnv" and training.episode_length(env) == 200
-    assert training.episode_length(make_convection_vec_env(SMALL, 2, compile=False)) == 50
+    env = env_factory.make_env("Pendulum-v1", 2, 0, {})
+    assert type(env).__name__ == "DummyVecEnv" and env_factory.episode_length(env) == 200
+    assert env_factory.episode_length(make_convection_vec_env(SMALL, 2, compile=False)) == 50
     with pytest.raises(ValueError, match="Pendulum-v1 is not a convection environment"):
         evaluation.main(["--algo", "td3", "--env", "Pendulum-v1"])
 
@@ -271,11 +273,11 @@ def maddpg_run(request, tmp_path_factory) -> Path:
 def test_maddpg_trains_on_the_multi_agent_vec_env(maddpg_run):
     from sb3_convection.maddpg import MADDPG
 
-    config = yaml.safe_load((maddpg_run / "sb3_convection-RBCMarlSmall-v0" / "config.yml").read_text())
-    assert config["env_kwargs"] == {"compile": False, "episode_length": 10} and config["batch_size"] == 32
+    saved = yaml.safe_load((maddpg_run / "sb3_convection-RBCMarlSmall-v0" / "config.yml").read_text())
+    assert saved["env_kwargs"] == {"compile": False, "episode_length": 10} and saved["batch_size"] == 32
     model = MADDPG.load(maddpg_run / "sb3_convection-RBCMarlSmall-v0.zip")
     assert model.num_timesteps == 200 and model.n_envs == 10 and model.n_agents == 10
-    assert model.observation_space.shape == (16 if "frame_stack" in config else 4, 16, 9)  # 9-column patches
+    assert model.observation_space.shape == (16 if "frame_stack" in saved else 4, 16, 9)  # 9-column patches
     noise = model.action_noise.noises[0]  # SB3 vectorises the noise over the rows, sharing one counter
     assert noise.samples.value == 200 and noise.decay_steps == 30 * 10 * 10  # 30 episodes of 10 steps of 10 rows
     for name in ("rl_model_100_steps.zip", "rl_model_200_steps.zip", "best_model.zip", "monitor.csv"):
@@ -340,9 +342,9 @@ def test_the_documented_maddpg_variants_build_the_papers_actors():
     paper = {"no GRU": 54_609, "GRU": 79_569, "stack 4": 56_337, "wide": 81_537}
     assert {name: count for name, (count, _) in variants.items()} == paper
     for name, (count, overrides) in variants.items():
-        hyperparams = training.load_hyperparameters("maddpg", MARL, CONFIGS / "maddpg.yml", {**overrides, "buffer_size": 1000})
-        env = training.make_env(MARL, 1, 0, {"compile": False}, frame_stack=hyperparams.get("frame_stack"))
-        model = training.build_model("maddpg", hyperparams, env, seed=0, device="cpu")
+        hyperparams = config.load_hyperparameters("maddpg", MARL, CONFIGS / "maddpg.yml", {**overrides, "buffer_size": 1000})
+        env = env_factory.make_env(MARL, 1, 0, {"compile": False}, frame_stack=hyperparams.get("frame_stack"))
+        model = config.build_model("maddpg", hyperparams, env, seed=0, device="cpu")
         assert sum(p.numel() for p in model.actor.parameters()) == count, name
         assert model.recurrent == (name == "GRU"), name
         env.close()

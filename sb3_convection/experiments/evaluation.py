@@ -11,7 +11,7 @@ The JSON (default: beside the model, ``<model>.evaluation.json``) holds what
 :func:`~sb3_convection.envs.evaluate_controller` returns (return, Nu in both normalisations, rolls,
 divergence, and the per-step series of every episode), with the model, environment and seed.
 
-A multi-agent id (``maddpg``; :data:`~sb3_convection.experiments.training.MULTI_AGENT_ENVS`) runs on the
+A multi-agent id (``maddpg``; :data:`~sb3_convection.experiments.env_factory.MULTI_AGENT_ENVS`) runs on the
 multi-agent VecEnv of one flow, frame-stacked as in training when the run's config has ``frame_stack``,
 through :func:`~sb3_convection.envs.controllers.evaluate_multi_agent`: the same metrics, with ``return``
 the agents' mean, ``agent_returns`` one per agent, and actions, rewards and local Nu per agent each step.
@@ -31,16 +31,9 @@ from stable_baselines3.common.utils import set_random_seed
 
 from sb3_convection.envs import evaluate_controller
 from sb3_convection.envs.controllers import evaluate_multi_agent
-from sb3_convection.experiments.training import (
-    ALGORITHMS,
-    MULTI_AGENT_ENVS,
-    StoreDict,
-    algorithm_class,
-    env_folder_name,
-    is_convection_env,
-    latest_run_id,
-    make_env,
-)
+from sb3_convection.experiments.config import ALGORITHMS, StoreDict, algorithm_class
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convection_env, make_env
+from sb3_convection.experiments.training import env_folder_name, latest_run_id
 
 
 def find_model(

@@ -1,0 +1,77 @@
+"""The training environments: one batched solver VecEnv for the convection ids, SB3's ``make_vec_env`` for others."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecMonitor
+
+from sb3_convection.envs import SMALL_GRID, RBCEnv, make_convection_vec_env, make_marl_vec_env
+
+# command-line names of the multi-agent VecEnv (make_marl_vec_env): id -> task keywords under env_kwargs
+MULTI_AGENT_ENVS: dict[str, dict[str, Any]] = {
+    "sb3_convection/RBCMarl-v0": {},  # the paper's task: 96x64, 10 agents, 200 actions
+    "sb3_convection/RBCMarlSmall-v0": SMALL_GRID,  # 48x32, 50 actions
+}
+
+
+def is_convection_env(env_id: str) -> bool:
+    """Whether ``env_id`` is a single-agent convection environment, built as one batched solver VecEnv."""
+    if env_id in MULTI_AGENT_ENVS:  # not in the Gymnasium registry
+        return False
+    entry_point = gym.spec(env_id).entry_point
+    return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
+
+
+def make_env(
+    env_id: str,
+    n_envs: int,
+    seed: int | None,
+    env_kwargs: dict[str, Any],
+    monitor_dir: Path | None = None,
+    frame_stack: int | None = None,
+) -> VecEnv:
+    """A monitored VecEnv of ``env_id``: one solver batch for a convection environment, else SB3's ``make_vec_env``.
+
+    :param env_id: a registered Gymnasium id, or a multi-agent id of :data:`MULTI_AGENT_ENVS`.
+    :param n_envs: environments (flows of a multi-agent id, each ``N`` rows).
+    :param seed: seed of environment (flow) 0; environment ``i`` gets ``seed + i``.
+    :param env_kwargs: keyword arguments of the environment.
+    :param monitor_dir: folder of the monitor file(s); ``None`` writes none.
+    :param frame_stack: stack this many observations with SB3's ``VecFrameStack`` (``None``: none).
+    """
+    directory = None if monitor_dir is None else str(monitor_dir)  # VecMonitor writes <dir>/monitor.csv
+    convection = env_id in MULTI_AGENT_ENVS or is_convection_env(env_id)
+    if env_id in MULTI_AGENT_ENVS:
+        task_kwargs = {**MULTI_AGENT_ENVS[env_id], **env_kwargs}
+        env = VecMonitor(make_marl_vec_env(n_envs, seed=seed, monitor=False, **task_kwargs), filename=directory)
+    elif convection:
+        env = make_convection_vec_env(env_id, n_envs, seed=seed, monitor_filename=directory, **env_kwargs)
+    else:
+        env = make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs, monitor_dir=directory)
+    if frame_stack is None:
+        return env
+    # the flow observations are channels-first; SB3 guesses the layout of others, as rl-zoo3 lets it
+    return VecFrameStack(env, frame_stack, channels_order="first" if convection else None)
+
+
+def episode_length(env: VecEnv) -> int:
+    """Steps per episode of the environments of ``env`` (their time limit).
+
+    :param env: a convection VecEnv, or one of Gymnasium environments with a time limit.
+    """
+    task = getattr(env.unwrapped, "task", None)
+    if task is not None:
+        return task.episode_length
+    spec = env.get_attr("spec", [0])[0]
+    if spec is None or spec.max_episode_steps is None:
+        raise ValueError("noise_type 'decaying-normal' needs episodes of a fixed length (a time limit)")
+    return spec.max_episode_steps
+
+
+def agents_per_flow(env: VecEnv) -> int:
+    """VecEnv rows per simulated flow: ``N`` for a multi-agent VecEnv (one row per agent), else 1."""
+    return int(getattr(env.unwrapped, "n_agents", 1))

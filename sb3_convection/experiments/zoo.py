@@ -1,0 +1,77 @@
+"""The rl-zoo3 route: this package's algorithms and batched environments inside rl-zoo3's own trainer."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
+
+from sb3_convection.experiments.config import NOISE_KEYS, ALGORITHMS, action_noise, algorithm_class
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convection_env, make_env
+
+
+def register_zoo_algorithms() -> None:
+    """Add the algorithms of :data:`ALGORITHMS` that rl-zoo3 lacks to ``rl_zoo3.utils.ALGOS``.
+
+    rl-zoo3 freezes ``--algo``'s choices when its parser is built, so this must run before
+    ``rl_zoo3.train.train()`` is called in the same process.
+    """
+    from rl_zoo3.utils import ALGOS
+
+    for name in ALGORITHMS:
+        if name not in ALGOS:
+            ALGOS[name] = algorithm_class(name)
+
+
+def zoo_experiment_manager() -> type:
+    """rl-zoo3's ``ExperimentManager`` taught the ``decaying-normal`` noise and the batched convection VecEnv."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    class ConvectionExperimentManager(ExperimentManager):
+        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+            if not is_convection_env(self.env_name.gym_id):
+                return super().create_envs(n_envs, eval_env, no_log)
+            if self.env_wrapper is not None:
+                raise ValueError("env_wrapper wraps single environments; the convection environments are one batch")
+            kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+            monitor_dir = None if eval_env or no_log else Path(self.save_path)
+            env = make_env(self.env_name.gym_id, n_envs, self.seed, kwargs, monitor_dir)
+            if self.vec_env_wrapper is not None:
+                env = self.vec_env_wrapper(env)
+            env = self._maybe_normalize(env, eval_env)
+            # channels first, as the native route stacks them; SB3 would guess the last axis for a 3-d Box
+            return env if self.frame_stack is None else VecFrameStack(env, self.frame_stack, channels_order="first")
+
+        def _preprocess_action_noise(self, hyperparams: dict, saved_hyperparams: dict, env: VecEnv) -> dict:
+            # the zoo matches noise types by substring, so it would take "decaying-normal" for "normal"
+            if hyperparams.get("noise_type") == "decaying-normal":
+                hyperparams["action_noise"] = action_noise(hyperparams, env)
+                for key in NOISE_KEYS:
+                    hyperparams.pop(key, None)
+            return super()._preprocess_action_noise(hyperparams, saved_hyperparams, env)
+
+    return ConvectionExperimentManager
+
+
+def zoo_train(argv: list[str]) -> None:
+    """Run ``rl_zoo3.train`` with ``argv``, this package's algorithms and its batched environments.
+
+    :param argv: rl-zoo3's own arguments (``--algo conv_td3 --env sb3_convection/RBC-v0 -conf FILE ...``).
+    """
+    env_parser = argparse.ArgumentParser(add_help=False)
+    env_parser.add_argument("--env")
+    env_id = env_parser.parse_known_args(argv)[0].env
+    if env_id in MULTI_AGENT_ENVS:
+        # the zoo looks environments up in the Gymnasium registry and counts n_envs environments, not agent rows
+        raise ValueError(
+            f"{env_id} names this package's multi-agent VecEnv, which rl-zoo3 cannot build: "
+            "train it with python -m sb3_convection.train (without --zoo)"
+        )
+    import rl_zoo3.train
+
+    register_zoo_algorithms()
+    rl_zoo3.train.ExperimentManager = zoo_experiment_manager()
+    sys.argv = ["rl_zoo3.train", *argv]  # the zoo's train() parses sys.argv
+    rl_zoo3.train.train()
