@@ -19,7 +19,7 @@ from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments import config, env_factory, evaluation, training, zoo
 
-CONFIGS = Path(__file__).parents[1] / "zoo_configs"
+CONFIGS = Path(__file__).parents[1] / "sb3_convection" / "zoo_configs"
 SMALL = "sb3_convection/RBCSmall-v0"
 ENV_IDS = ("sb3_convection/RBC-v0", SMALL)
 MARL = "sb3_convection/RBCMarl-v0"

@@ -145,7 +145,8 @@ def evaluate_controller(
     :param seed: seed of the first reset (episode ``i`` uses ``seed + i``).
     :param deterministic: passed to ``predict``.
     :return: per-episode records (``return``, ``mean_nusselt`` and ``final_nusselt`` in the paper's
-        normalisation, ``mean_nusselt_depth``, ``final_rolls``, ``diverged``, ``length`` and the series
+        normalisation, ``mean_nusselt_depth``, ``final_rolls``, ``diverged``, ``length``, ``final_temperature``
+        (the last observation's temperature channel, ``(ny/2, nx/2)``) and the series
         ``nusselt``, ``nusselt_depth``, ``local_nusselt``, ``time``, ``actions``, ``rewards``) and the means
         of the first four over the episodes.
     """
@@ -167,7 +168,8 @@ def evaluate_controller(
                 record[key].append(info[key])
             record["actions"].append(np.asarray(action, dtype=np.float64))
             record["rewards"].append(reward)
-        episodes.append(_episode_record(record, float(np.sum(record["rewards"])), info["rolls"], diverged))
+        episode_return = float(np.sum(record["rewards"]))
+        episodes.append(_episode_record(record, episode_return, info["rolls"], diverged, np.asarray(observation)[0]))
     return _summary(episodes)
 
 
@@ -212,7 +214,8 @@ def evaluate_multi_agent(
             record["actions"].append(np.asarray(action, dtype=np.float64).reshape(-1))
             record["rewards"].append(np.asarray(reward, dtype=np.float64))
         agent_returns = np.sum(record["rewards"], axis=0)
-        episode_record = _episode_record(record, float(agent_returns.mean()), infos[0]["rolls"], diverged)
+        final_temperature = np.asarray(infos[0]["terminal_state"])[0]
+        episode_record = _episode_record(record, float(agent_returns.mean()), infos[0]["rolls"], diverged, final_temperature)
         episodes.append({**episode_record, "agent_returns": agent_returns.tolist()})
     agent_returns = np.mean([e["agent_returns"] for e in episodes], axis=0).tolist()
     return {**_summary(episodes), "agent_returns": agent_returns}
@@ -221,7 +224,9 @@ def evaluate_multi_agent(
 SERIES = ("nusselt", "nusselt_depth", "local_nusselt", "time", "actions", "rewards")
 
 
-def _episode_record(record: dict[str, list], episode_return: float, rolls: int, diverged: bool) -> dict[str, Any]:
+def _episode_record(
+    record: dict[str, list], episode_return: float, rolls: int, diverged: bool, final_temperature: np.ndarray
+) -> dict[str, Any]:
     nusselt = np.asarray(record["nusselt"])
     return {
         "return": episode_return,
@@ -231,6 +236,7 @@ def _episode_record(record: dict[str, list], episode_return: float, rolls: int, 
         "final_rolls": int(rolls),
         "diverged": bool(diverged),
         "length": len(nusselt),
+        "final_temperature": np.round(final_temperature.astype(np.float64), 5).tolist(),
         **{key: np.asarray(values).tolist() for key, values in record.items()},
     }
 

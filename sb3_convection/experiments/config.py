@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import importlib.resources
 import importlib.util
 import inspect
 import re
@@ -43,6 +44,28 @@ EVALUATED_KEYS = ("policy_kwargs", "replay_buffer_class", "replay_buffer_kwargs"
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck", "decaying-normal")
 # what strings of Python in a config may use: the names rl-zoo3 offers that mean the same thing here
 EVAL_NAMESPACE = {"nn": nn, "th": torch, "np": np}
+
+
+def shipped_config(name: str) -> Path:
+    """The config file ``name`` shipped with the package (``sb3_convection/zoo_configs/<name>``).
+
+    :param name: e.g. ``"conv_td3.yml"`` or ``"studies/rbc_cpu.yml"``.
+    """
+    return Path(str(importlib.resources.files("sb3_convection") / "zoo_configs" / name))
+
+
+def resolve_config(path_or_name: str | Path) -> Path:
+    """A config file: ``path_or_name`` if it is a file, else the shipped config of that name.
+
+    :param path_or_name: a path, or the name of a shipped config (``"maddpg.yml"``).
+    """
+    path = Path(path_or_name)
+    if path.is_file():
+        return path
+    shipped = shipped_config(str(path_or_name))
+    if shipped.is_file():
+        return shipped
+    raise FileNotFoundError(f"no config file {path_or_name} (neither a path nor a config shipped in {shipped.parent})")
 
 
 def algorithm_class(name: str) -> type[BaseAlgorithm]:

@@ -25,6 +25,7 @@ import torch
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
 from sb3_convection.experiments import training
+from sb3_convection.experiments.config import shipped_config
 from sb3_convection.experiments.plots import plot_learning_curve, plot_temperature_field, plot_time_series, read_monitor
 
 ENV_ID = "sb3_convection/RBCSmall-v0"
@@ -43,7 +44,7 @@ DEMO_OVERRIDES: dict[str, Any] = {
 QUICK_OVERRIDES: dict[str, Any] = {"n_envs": 2, "learning_starts": 32, "batch_size": 8, "buffer_size": 500}
 
 
-CONFIG = Path(__file__).resolve().parents[2] / "zoo_configs" / "conv_td3.yml"  # of the source checkout
+CONFIG = shipped_config("conv_td3.yml")
 
 
 def train_policy(args: argparse.Namespace, env_kwargs: dict[str, Any]) -> Path:

@@ -45,10 +45,20 @@ from typing import Any
 import numpy as np
 import torch
 import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_convection.experiments.config import ALGORITHMS, StoreDict, build_model, load_hyperparameters
+from sb3_convection.experiments.checkpoints import load_checkpoint
+from sb3_convection.experiments.config import (
+    ALGORITHMS,
+    StoreDict,
+    algorithm_class,
+    build_model,
+    load_hyperparameters,
+    resolve_config,
+)
 from sb3_convection.experiments.env_factory import agents_per_flow, make_env
 from sb3_convection.experiments.zoo import zoo_train
 
@@ -74,6 +84,40 @@ def _write_yaml(path: Path, data: dict[str, Any]) -> None:
     path.write_text(yaml.safe_dump(json.loads(json.dumps(data)), sort_keys=True))
 
 
+def setup_training(
+    algo: str,
+    env_id: str,
+    hyperparams: dict[str, Any],
+    seed: int,
+    monitor_dir: Path | None = None,
+    resume_from: Path | None = None,
+    **model_arguments: Any,
+) -> tuple[VecEnv, BaseAlgorithm]:
+    """The training VecEnv and the model of a run, new or continued from a checkpoint.
+
+    This is what the command line and the study runner (:mod:`sb3_convection.experiments.study`) both train.
+
+    :param algo: a name in :data:`~sb3_convection.experiments.config.ALGORITHMS`.
+    :param env_id: the environment id.
+    :param hyperparams: a validated config section, its ``env_kwargs`` complete.
+    :param seed: seed of the run (random, NumPy and torch, the environments and the model).
+    :param monitor_dir: folder of the VecEnv's ``monitor.csv``; ``None`` writes none.
+    :param resume_from: a checkpoint folder (:func:`~sb3_convection.experiments.checkpoints.save_checkpoint`) to
+        continue; the model, its replay buffer and the random states come from there.
+    :param model_arguments: the constructor's arguments from the command line (``device``, ``verbose``,
+        ``tensorboard_log``), for a new model; a resumed one takes ``device`` only.
+    """
+    set_random_seed(seed)
+    n_envs = int(hyperparams.get("n_envs", 1))
+    env_kwargs = hyperparams.get("env_kwargs", {})
+    env = make_env(env_id, n_envs, seed, env_kwargs, monitor_dir=monitor_dir, frame_stack=hyperparams.get("frame_stack"))
+    if resume_from is not None:
+        model, _ = load_checkpoint(algorithm_class(algo), resume_from, env, device=model_arguments.get("device", "auto"))
+    else:
+        model = build_model(algo, hyperparams, env, seed=seed, **model_arguments)
+    return env, model
+
+
 def train(args: argparse.Namespace, command: str = "") -> Path:
     """Train as the command line says; return the run folder.
 
@@ -84,8 +128,7 @@ def train(args: argparse.Namespace, command: str = "") -> Path:
         torch.set_num_threads(args.num_threads)
     if args.seed is None:
         args.seed = int(np.random.randint(2**31 - 1))
-    set_random_seed(args.seed)
-    config_file = args.conf_file or f"zoo_configs/{args.algo}.yml"
+    config_file = resolve_config(args.conf_file or f"{args.algo}.yml")
     hyperparams = load_hyperparameters(args.algo, args.env, config_file, args.hyperparams)
     env_kwargs = {**hyperparams.get("env_kwargs", {}), **(args.env_kwargs or {})}
     if env_kwargs:
@@ -93,7 +136,6 @@ def train(args: argparse.Namespace, command: str = "") -> Path:
     n_timesteps = args.n_timesteps if args.n_timesteps > 0 else int(hyperparams["n_timesteps"])
     n_envs = int(hyperparams.get("n_envs", 1))
     frame_stack = hyperparams.get("frame_stack")
-
     env_name = env_folder_name(args.env)
     log_path = Path(args.log_folder) / args.algo
     save_path = log_path / f"{env_name}_{latest_run_id(log_path, args.env) + 1}"
@@ -102,13 +144,19 @@ def train(args: argparse.Namespace, command: str = "") -> Path:
     _write_yaml(params_path / "config.yml", hyperparams)
     _write_yaml(params_path / "args.yml", vars(args))
     (params_path / "command.txt").write_text(command)
-    env = make_env(args.env, n_envs, args.seed, env_kwargs, monitor_dir=save_path, frame_stack=frame_stack)
+    tensorboard_log = str(Path(args.tensorboard_log) / env_name) if args.tensorboard_log else None
+    env, model = setup_training(
+        args.algo,
+        args.env,
+        hyperparams,
+        args.seed,
+        monitor_dir=save_path,
+        device=args.device,
+        verbose=args.verbose,
+        tensorboard_log=tensorboard_log,
+    )
     rows = f"{n_envs} env(s)" if env.num_envs == n_envs else f"{n_envs} flow(s) of {agents_per_flow(env)} agents"
     print(f"{args.algo} on {args.env}, seed {args.seed}, {rows}, {n_timesteps} timesteps; log path: {save_path}")
-    tensorboard_log = str(Path(args.tensorboard_log) / env_name) if args.tensorboard_log else None
-    model = build_model(
-        args.algo, hyperparams, env, seed=args.seed, verbose=args.verbose, device=args.device, tensorboard_log=tensorboard_log
-    )
     callbacks: list[BaseCallback] = []
     if args.save_freq > 0:  # frequencies count VecEnv steps, num_envs transitions each, as in rl-zoo3
         callbacks.append(CheckpointCallback(max(args.save_freq // env.num_envs, 1), str(save_path), verbose=1))
@@ -148,7 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
     parser.add_argument("--env", default="sb3_convection/RBC-v0", help="Gymnasium or multi-agent id, the config section")
-    parser.add_argument("-c", "-conf", "--conf-file", help="YAML config (default zoo_configs/<algo>.yml)")
+    parser.add_argument(
+        "-c", "-conf", "--conf-file", help="YAML config: a path, or the name of a shipped config (default <algo>.yml)"
+    )
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override the config's n_timesteps")
     parser.add_argument("--seed", type=int, help="random seed (default: drawn at random and recorded)")
     parser.add_argument("-f", "--log-folder", default="logs")

@@ -1,0 +1,652 @@
+"""Studies: many training runs over seeds, on one machine or a Ray cluster, their costs, checkpoints and results.
+
+    python -m sb3_convection.study plan FILE [--only RUN ...]
+    python -m sb3_convection.study run FILE --output DIR [--address auto] [--resume] [--only RUN ...]
+    python -m sb3_convection.study report DIR
+
+A study is a YAML file (the shipped ones are in ``sb3_convection/zoo_configs/studies/``; ``FILE`` may name
+one of them, e.g. ``rbc_cpu.yml``)::
+
+    study: rbc_cpu                      # the study's name
+    checkpoint_every: 10                # episodes between trial checkpoints (default 10)
+    evaluation: {episode_length: 200}   # the final evaluation's settings, for every run (default shown)
+    runs:
+      - name: maddpg-cnn-small          # a run: one configuration, trained once per seed (a trial each)
+        algo: maddpg                    # a name of sb3_convection.train's --algo
+        env: sb3_convection/RBCMarlSmall-v0
+        config: maddpg.yml              # a path (relative to the study file) or a shipped config (default <algo>.yml)
+        params: {noise_decay_episodes: 100}   # as -params: keys over the config section's
+        env_kwargs: {episode_length: 200}     # as --env-kwargs
+        seeds: [0, 1, 2]
+        episodes: 150                   # budget: episodes of all flows together, rounded up to whole rounds
+      - name: pd-small                  # a classical controller: evaluated only, no seeds, no training
+        controller: pd                  # zero or pd
+        env: sb3_convection/RBCSmall-v0
+        env_kwargs: {episode_length: 200}
+
+Every trial trains through :func:`~sb3_convection.experiments.training.setup_training`, as
+``python -m sb3_convection.train`` does, with the run's config section, overrides and seed, and ``n_timesteps``
+set by the budget. It writes, under ``DIR/trials/<run>/seed_<seed>/``: ``episodes.csv`` (one line per
+episode, :data:`~sb3_convection.experiments.episodes.EPISODE_FIELDS`), ``model.zip`` (the final model),
+``evaluation.json`` (a deterministic episode from the uncontrolled steady state, with its Nu in both
+normalisations, the actions and the final temperature field) and ``trial.json`` (what was run, and its
+status). A controller run writes ``evaluation.json`` and ``trial.json`` in ``DIR/trials/<run>/``.
+
+``run`` executes the trials on Ray Tune, one CPU and one torch thread each, on an embedded local Ray
+(one trial per core) or, with ``--address``, on a running Ray cluster (every node needs this package
+installed; ``DIR`` must be on storage all nodes share). A trial saves a checkpoint (model, replay buffer,
+exploration schedule, episode count, random states; :mod:`~sb3_convection.experiments.checkpoints`) every
+``checkpoint_every`` episodes through Ray Tune; ``run --resume`` continues an interrupted study, restarting
+its unfinished trials from their checkpoints, and gives the same models and records as an uninterrupted
+run. Trials whose ``evaluation.json`` exists are finished and skipped, so a study can also be completed over
+several sittings from its committed results alone. Ray's own files and the checkpoints go to
+``DIR/ray`` and ``DIR/checkpoints`` (``DIR/.gitignore`` keeps them, and the models, out of version control).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_convection.envs import PDController, ZeroController, evaluate_controller
+from sb3_convection.envs.controllers import evaluate_multi_agent
+from sb3_convection.experiments.checkpoints import load_checkpoint_counters, save_checkpoint
+from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
+from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
+from sb3_convection.experiments.training import setup_training
+
+CONTROLLERS = ("zero", "pd")
+STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
+RUN_KEYS = ("name", "algo", "controller", "env", "config", "params", "env_kwargs", "seeds", "episodes", "evaluation")
+EVALUATION_KEYS = ("episode_length",)
+DEFAULT_EVALUATION = {"episode_length": 200}
+IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One configuration of a study: an algorithm trained once per seed, or a classical controller.
+
+    :param name: the run's name (a folder name).
+    :param env: the environment id.
+    :param algo: a name of :data:`~sb3_convection.experiments.config.ALGORITHMS`; ``None`` for a controller.
+    :param controller: ``"zero"`` or ``"pd"`` for a controller run.
+    :param config: the config file of ``algo``.
+    :param params: overrides of the config section.
+    :param env_kwargs: environment keywords over the section's.
+    :param seeds: one trial each.
+    :param episodes: the budget, in episodes of all flows together.
+    :param evaluation: the final evaluation's settings (``episode_length``).
+    """
+
+    name: str
+    env: str
+    algo: str | None = None
+    controller: str | None = None
+    config: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    seeds: tuple[int, ...] = ()
+    episodes: int = 0
+    evaluation: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_EVALUATION))
+
+    def hyperparameters(self) -> dict[str, Any]:
+        """The validated config section of a trained run, with its ``env_kwargs`` complete."""
+        assert self.algo is not None and self.config is not None
+        hyperparams = load_hyperparameters(self.algo, self.env, self.config, self.params)
+        env_kwargs = {**hyperparams.get("env_kwargs", {}), **self.env_kwargs}
+        if env_kwargs:
+            hyperparams["env_kwargs"] = env_kwargs
+        return hyperparams
+
+    def evaluation_env_kwargs(self, hyperparams: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The environment keywords of the evaluation: the training's, with the evaluation's episode length."""
+        env_kwargs = (hyperparams or {}).get("env_kwargs", self.env_kwargs)
+        return {**env_kwargs, "episode_length": int(self.evaluation["episode_length"]), "random_shift": False}
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One seed of one run."""
+
+    run: RunSpec
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.run.name}/seed_{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"run": asdict(self.run), "seed": self.seed}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrialSpec:
+        run = dict(data["run"])
+        run["seeds"] = tuple(run["seeds"])
+        return cls(RunSpec(**run), int(data["seed"]))
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study file, validated.
+
+    :param name: the study's name.
+    :param runs: its runs.
+    :param checkpoint_every: episodes between a trial's checkpoints.
+    :param path: the file it was read from.
+    """
+
+    name: str
+    runs: tuple[RunSpec, ...]
+    checkpoint_every: int = 10
+    path: Path | None = None
+
+    @classmethod
+    def load(cls, path_or_name: str | Path) -> Study:
+        """Read and check a study file: unknown keys, algorithms, controllers and config sections are named."""
+        given = Path(path_or_name)
+        path = given if given.is_file() else resolve_config(f"studies/{path_or_name}")
+        data = yaml.safe_load(path.read_text())
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: a study is a mapping with the keys {list(STUDY_KEYS)}")
+        _check_keys(data, STUDY_KEYS, f"{path}")
+        if "study" not in data or not data.get("runs"):
+            raise ValueError(f"{path}: a study needs a name ('study') and a list of runs ('runs')")
+        evaluation = {**DEFAULT_EVALUATION, **(data.get("evaluation") or {})}
+        _check_keys(evaluation, EVALUATION_KEYS, f"{path}: evaluation")
+        runs = tuple(_run_spec(entry, path, evaluation) for entry in data["runs"])
+        names = [run.name for run in runs]
+        duplicates = sorted({name for name in names if names.count(name) > 1})
+        if duplicates:
+            raise ValueError(f"{path}: run names must be unique, repeated: {duplicates}")
+        checkpoint_every = data.get("checkpoint_every", 10)
+        if not (isinstance(checkpoint_every, int) and checkpoint_every >= 1):
+            raise ValueError(f"{path}: checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+        return cls(str(data["study"]), runs, checkpoint_every, path)
+
+    def select(self, names: Sequence[str] | None) -> Study:
+        """The study restricted to the runs ``names`` (all when ``None``); unknown names are an error."""
+        if not names:
+            return self
+        unknown = sorted(set(names) - {run.name for run in self.runs})
+        if unknown:
+            raise ValueError(f"no run {unknown} in study {self.name!r}; runs: {[run.name for run in self.runs]}")
+        return Study(self.name, tuple(run for run in self.runs if run.name in names), self.checkpoint_every, self.path)
+
+    def trials(self) -> list[TrialSpec]:
+        """Every trial of the trained runs, run by run and seed by seed."""
+        return [TrialSpec(run, seed) for run in self.runs if run.algo is not None for seed in run.seeds]
+
+
+def _check_keys(data: dict[str, Any], allowed: Sequence[str], where: str) -> None:
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(allowed)}")
+
+
+def _run_spec(entry: Any, path: Path, evaluation: dict[str, Any]) -> RunSpec:
+    if not isinstance(entry, dict) or "name" not in entry or "env" not in entry:
+        raise ValueError(f"{path}: every run is a mapping with at least 'name' and 'env', got {entry!r}")
+    where = f"{path}: run {entry['name']!r}"
+    _check_keys(entry, RUN_KEYS, where)
+    run_evaluation = {**evaluation, **(entry.get("evaluation") or {})}
+    _check_keys(run_evaluation, EVALUATION_KEYS, f"{where}: evaluation")
+    common = {
+        "name": str(entry["name"]),
+        "env": str(entry["env"]),
+        "env_kwargs": dict(entry.get("env_kwargs") or {}),
+        "evaluation": run_evaluation,
+    }
+    if ("algo" in entry) == ("controller" in entry):
+        raise ValueError(f"{where}: give either 'algo' (a trained run) or 'controller' ({list(CONTROLLERS)})")
+    if "controller" in entry:
+        if entry["controller"] not in CONTROLLERS:
+            raise ValueError(f"{where}: unknown controller {entry['controller']!r}; known: {list(CONTROLLERS)}")
+        extra = sorted(set(entry) & {"config", "params", "seeds", "episodes"})
+        if extra:
+            raise ValueError(f"{where}: {extra} apply to trained runs, not to a controller")
+        if entry["env"] in MULTI_AGENT_ENVS:
+            raise ValueError(f"{where}: evaluate a controller on a single-agent environment id")
+        return RunSpec(controller=entry["controller"], **common)
+    algo = entry["algo"]
+    if algo not in ALGORITHMS:
+        raise ValueError(f"{where}: unknown algorithm {algo!r}; known: {sorted(ALGORITHMS)}")
+    config = entry.get("config") or f"{algo}.yml"
+    config_path = path.parent / config if (path.parent / config).is_file() else resolve_config(config)
+    seeds = entry.get("seeds")
+    if not (isinstance(seeds, list) and seeds and all(isinstance(seed, int) for seed in seeds)):
+        raise ValueError(f"{where}: seeds must be a non-empty list of integers, got {seeds!r}")
+    episodes = entry.get("episodes")
+    if not (isinstance(episodes, int) and episodes >= 1):
+        raise ValueError(f"{where}: episodes must be a positive integer, got {episodes!r}")
+    run = RunSpec(
+        algo=algo,
+        config=str(config_path.resolve()),
+        params=dict(entry.get("params") or {}),
+        seeds=tuple(seeds),
+        episodes=episodes,
+        **common,
+    )
+    run.hyperparameters()  # unknown or inconsistent keys are named now, not in a trial hours later
+    return run
+
+
+# --------------------------------------------------------------------------------------------------
+# trials
+def trial_folder(output: Path, trial: TrialSpec) -> Path:
+    return Path(output) / "trials" / trial.run.name / f"seed_{trial.seed}"
+
+
+def trial_checkpoint(output: Path, trial: TrialSpec) -> Path:
+    return Path(output) / "checkpoints" / trial.run.name / f"seed_{trial.seed}"
+
+
+def is_finished(output: Path, trial: TrialSpec) -> bool:
+    """Whether the trial has finished: its evaluation is written."""
+    return (trial_folder(output, trial) / "evaluation.json").is_file()
+
+
+class EpisodeCheckpointCallback(BaseCallback):
+    """Checkpoint every ``every`` episodes, at the start of the next step: transitions stored and updates done.
+
+    SB3 calls ``on_step`` before it stores the step's transition and trains on it; the next rollout's start
+    is the first moment at which the model, its buffer and the (reset) environments are all in step.
+
+    :param metrics: the run's episode counter and clock.
+    :param directory: the checkpoint folder.
+    :param every: episodes between checkpoints.
+    :param on_saved: called with the folder and the counters after each save.
+    """
+
+    def __init__(
+        self,
+        metrics: EpisodeMetricsCallback,
+        directory: Path,
+        every: int,
+        on_saved: Callable[[Path, dict[str, Any]], None] | None = None,
+    ) -> None:
+        super().__init__()
+        self.metrics, self.directory, self.every, self.on_saved = metrics, directory, every, on_saved
+        self._saved_at = metrics.episodes
+        self._due = False
+
+    def _on_step(self) -> bool:
+        # only where every flow has just ended an episode: a flow in mid-episode could not be restored
+        if np.asarray(self.locals["dones"]).all() and self.metrics.episodes // self.every > self._saved_at // self.every:
+            self._due = True
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if not self._due:
+            return
+        self._due = False
+        self._saved_at = self.metrics.episodes
+        counters = {"episodes": self.metrics.episodes, "wall_time": self.metrics.wall_time}
+        save_checkpoint(self.model, self.directory, counters)
+        if self.on_saved is not None:
+            self.on_saved(self.directory, counters)
+
+
+def trial_timesteps(run: RunSpec, env: Any) -> int:
+    """The budget of a trial in VecEnv rows: ``episodes`` rounded up to whole rounds of the env's flows."""
+    rows_per_flow = agents_per_flow(env)
+    flows = env.num_envs // rows_per_flow
+    rounds = -(-run.episodes // flows)
+    return rounds * flows * episode_length(env) * rows_per_flow
+
+
+def run_trial(
+    trial: TrialSpec,
+    output: Path,
+    checkpoint_every: int,
+    resume_from: Path | None = None,
+    report: Callable[[dict[str, Any], Path | None], None] | None = None,
+    device: str = "auto",
+) -> dict[str, Any]:
+    """Train one trial (or continue it from a checkpoint), evaluate it, write its files; return the evaluation.
+
+    :param trial: the run and seed.
+    :param output: the study's folder.
+    :param checkpoint_every: episodes between checkpoints.
+    :param resume_from: a checkpoint folder to continue from.
+    :param report: called with each episode's record (and ``None``) and after each checkpoint (with the
+        last record and the checkpoint folder): the Ray Tune hook.
+    :param device: torch device.
+    """
+    torch.set_num_threads(1)
+    run, folder = trial.run, trial_folder(output, trial)
+    folder.mkdir(parents=True, exist_ok=True)
+    hyperparams = run.hyperparameters()
+    _write_json(folder / "trial.json", {**trial.to_dict(), "hyperparameters": hyperparams, "status": "training"})
+    counters = load_checkpoint_counters(resume_from) if resume_from is not None else {}
+    assert run.algo is not None
+    env, model = setup_training(run.algo, run.env, hyperparams, trial.seed, resume_from=resume_from, device=device, verbose=0)
+    n_timesteps = trial_timesteps(run, env)
+    last: dict[str, Any] = {}
+
+    def on_episode(record: dict[str, Any]) -> None:
+        last.update(record)
+        if report is not None:
+            report(record, None)
+
+    csv_log = EpisodeCsv(folder / "episodes.csv", keep=counters.get("episodes", 0))
+    metrics = EpisodeMetricsCallback([csv_log, on_episode], counters.get("episodes", 0), counters.get("wall_time", 0.0))
+    saved = None if report is None else (lambda directory, _: report(dict(last), directory))
+    checkpoints = EpisodeCheckpointCallback(metrics, trial_checkpoint(output, trial), checkpoint_every, saved)
+    model.learn(n_timesteps - model.num_timesteps, callback=[metrics, checkpoints], reset_num_timesteps=resume_from is None)
+    env.close()
+    model.save(folder / "model.zip")
+    evaluation = evaluate_model(model, run, hyperparams)
+    evaluation.update(
+        wall_time=metrics.wall_time, env_steps=model.num_timesteps // agents_per_flow(env), host=socket.gethostname()
+    )
+    _write_json(folder / "evaluation.json", evaluation)
+    _write_json(folder / "trial.json", {**trial.to_dict(), "hyperparameters": hyperparams, "status": "finished"})
+    return evaluation
+
+
+def evaluate_model(model: Any, run: RunSpec, hyperparams: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A deterministic episode of ``model`` (or of the run's controller) from the uncontrolled steady state.
+
+    :return: :func:`~sb3_convection.envs.evaluate_controller`'s record of the episode, with ``nu_late``
+        (the mean over its last 20 %) and ``nu_avg``.
+    """
+    env_kwargs = run.evaluation_env_kwargs(hyperparams)
+    if run.env in MULTI_AGENT_ENVS:
+        venv = make_env(run.env, 1, 0, env_kwargs, frame_stack=(hyperparams or {}).get("frame_stack"))
+        metrics = evaluate_multi_agent(venv, model, n_episodes=1, seed=0)
+        venv.close()
+    else:
+        env = gym.make(run.env, **env_kwargs)
+        metrics = evaluate_controller(env, model, n_episodes=1, seed=0)
+        env.close()
+    episode = metrics["episodes"][0]
+    return {"nu_avg": episode["mean_nusselt"], "nu_late": late_mean(episode["nusselt"]), **episode}
+
+
+def evaluate_controller_run(run: RunSpec, output: Path) -> dict[str, Any]:
+    """Evaluate a controller run and write its files."""
+    n_segments = gym.make(run.env, **{**run.env_kwargs, "compile": False}).unwrapped.task.n_segments
+    controller = ZeroController(n_segments) if run.controller == "zero" else PDController(n_segments)
+    evaluation = evaluate_model(controller, run)
+    folder = Path(output) / "trials" / run.name
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_json(folder / "evaluation.json", evaluation)
+    _write_json(folder / "trial.json", {"run": asdict(run), "status": "finished"})
+    return evaluation
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    partial = path.with_suffix(".json.partial")
+    partial.write_text(json.dumps(data, indent=1, default=_json_default))
+    os.replace(partial, path)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.integer, np.floating)):
+        return value.item()
+    if isinstance(value, (np.ndarray, tuple)):
+        return list(value)
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+# --------------------------------------------------------------------------------------------------
+# plan
+@dataclass
+class RunCost:
+    """Measured cost of one run's trials.
+
+    :param run: the run's name.
+    :param warmup_seconds_per_step: one VecEnv step before ``learning_starts`` (collection only).
+    :param learning_seconds_per_step: one VecEnv step with its gradient steps.
+    :param trial_hours: estimated hours of one trial (training and evaluation).
+    :param trials: its number of trials.
+    """
+
+    run: str
+    warmup_seconds_per_step: float
+    learning_seconds_per_step: float
+    trial_hours: float
+    trials: int
+
+    @property
+    def cpu_hours(self) -> float:
+        return self.trial_hours * self.trials
+
+
+class _StepTimer(BaseCallback):
+    def __init__(self) -> None:
+        super().__init__()
+        self.times: list[float] = []
+
+    def _on_step(self) -> bool:
+        self.times.append(time.perf_counter())
+        return True
+
+
+def calibrate_run(run: RunSpec, learning_steps: int = 10, device: str = "auto") -> RunCost:
+    """Measure a run's seconds per VecEnv step, warm-up and learning, and estimate a trial's hours.
+
+    The run's config is built as a trial builds it (seed 0); the environment's compilation is excluded by
+    discarding the first steps. The estimate: ``learning_starts`` rows of warm-up, the rest with updates,
+    and one evaluation episode at the warm-up rate of a single flow.
+
+    :param run: a trained run.
+    :param learning_steps: VecEnv steps with updates to time.
+    :param device: torch device.
+    """
+    torch.set_num_threads(1)
+    hyperparams = run.hyperparameters()
+    env, model = setup_training(run.algo, run.env, hyperparams, 0, device=device, verbose=0)
+    rows = env.num_envs
+    warmup_rows = int(getattr(model, "learning_starts", 0))
+    timer = _StepTimer()
+    model.learn(warmup_rows + learning_steps * rows, callback=timer)
+    env.close()
+    intervals = np.diff(timer.times)
+    warmup_steps = max(warmup_rows // rows, 1)
+    skip = min(5, max(warmup_steps - 2, 0))  # the first steps compile the solver
+    warmup = float(np.median(intervals[skip : max(warmup_steps - 1, skip + 1)]))
+    learning = float(np.median(intervals[-learning_steps:]))
+    total_steps = trial_timesteps(run, env) // rows
+    seconds = warmup_steps * warmup + max(total_steps - warmup_steps, 0) * learning + run.evaluation["episode_length"] * warmup
+    return RunCost(run.name, warmup, learning, seconds / 3600, len(run.seeds))
+
+
+def plan(study: Study, learning_steps: int = 10) -> list[RunCost]:
+    """The measured cost of every trained run of ``study``, printed as a table with the total in CPU-hours."""
+    costs = []
+    print(f"study {study.name}: calibrating {len([run for run in study.runs if run.algo])} run(s) on {socket.gethostname()}")
+    print(f"{'run':<34} {'warm-up s/step':>14} {'learning s/step':>15} {'h/trial':>8} {'trials':>6} {'CPU-h':>7}")
+    for run in study.runs:
+        if run.algo is None:
+            continue
+        cost = calibrate_run(run, learning_steps)
+        costs.append(cost)
+        print(
+            f"{cost.run:<34} {cost.warmup_seconds_per_step:>14.3f} {cost.learning_seconds_per_step:>15.3f} "
+            f"{cost.trial_hours:>8.2f} {cost.trials:>6} {cost.cpu_hours:>7.2f}",
+            flush=True,
+        )
+    total = sum(cost.cpu_hours for cost in costs)
+    print(f"total: {total:.1f} CPU-hours ({sum(cost.trials for cost in costs)} trials, one CPU each)")
+    return costs
+
+
+# --------------------------------------------------------------------------------------------------
+# run, on Ray Tune
+REPORTED = ("episode", "env_steps", "nu_avg", "nu_late", "return", "a_rms", "rolls")
+
+
+def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, device: str) -> None:
+    from ray import tune
+
+    trial = TrialSpec.from_dict(config["trial"])
+
+    def report(record: dict[str, Any], checkpoint_dir: Path | None) -> None:
+        metrics = {key: record[key] for key in REPORTED if key in record}
+        checkpoint = None if checkpoint_dir is None else tune.Checkpoint.from_directory(str(checkpoint_dir))
+        tune.report(metrics, checkpoint=checkpoint)
+
+    checkpoint = tune.get_checkpoint()
+    if checkpoint is None:
+        evaluation = run_trial(trial, Path(output), checkpoint_every, report=report, device=device)
+    else:
+        with checkpoint.as_directory() as folder:
+            evaluation = run_trial(trial, Path(output), checkpoint_every, Path(folder), report=report, device=device)
+    tune.report({"eval_nu_late": evaluation["nu_late"], "eval_nu_avg": evaluation["nu_avg"]})
+
+
+def run_study(
+    study: Study,
+    output: str | Path,
+    address: str | None = None,
+    resume: bool = False,
+    max_concurrent: int | None = None,
+    device: str = "auto",
+) -> None:
+    """Run the unfinished trials of ``study`` on Ray Tune and evaluate its controllers; see the module docstring.
+
+    :param study: the study (possibly restricted with :meth:`Study.select`).
+    :param output: the study's folder.
+    :param address: a Ray cluster to join (``"auto"``, ``"ray://host:port"``); ``None`` starts a local Ray.
+    :param resume: continue an interrupted run of this study in ``output`` from its trials' checkpoints.
+    :param max_concurrent: trials at once (default: as many as the CPUs allow).
+    :param device: torch device of the trials.
+    """
+    # the classic progress table, whose columns can be chosen, and no warning on frequent checkpoints
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    import ray
+    from ray import tune
+
+    output = Path(output).resolve()
+    output.mkdir(parents=True, exist_ok=True)
+    (output / ".gitignore").write_text("".join(f"{pattern}\n" for pattern in IGNORED_OUTPUTS))
+    _write_json(output / "study.json", {"study": study.name, "file": str(study.path), "runs": [asdict(r) for r in study.runs]})
+    for run in study.runs:
+        if run.controller is not None and not (output / "trials" / run.name / "evaluation.json").is_file():
+            print(f"evaluating controller run {run.name}", flush=True)
+            evaluate_controller_run(run, output)
+    pending = [trial for trial in study.trials() if not is_finished(output, trial)]
+    finished = len(study.trials()) - len(pending)
+    print(f"study {study.name}: {len(pending)} trial(s) to run, {finished} finished", flush=True)
+    if not pending:
+        return
+    if address is None:
+        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, configure_logging=False)
+    else:
+        ray.init(address=address)
+    trainable = tune.with_resources(
+        tune.with_parameters(_tune_trainable, output=str(output), checkpoint_every=study.checkpoint_every, device=device),
+        {"cpu": 1},
+    )
+    storage = output / "ray"
+    experiment = storage / study.name
+    if resume and tune.Tuner.can_restore(str(experiment)):
+        tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, resume_errored=True)
+    else:
+        reporter = tune.CLIReporter(
+            metric_columns=["episode", "nu_avg", "nu_late", "eval_nu_late"],
+            parameter_columns={"trial/run/name": "run", "trial/seed": "seed"},
+        )
+        tuner = tune.Tuner(
+            trainable,
+            param_space={"trial": tune.grid_search([trial.to_dict() for trial in pending])},
+            tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, trial_dirname_creator=_trial_dirname),
+            run_config=tune.RunConfig(
+                name=study.name,
+                storage_path=str(storage),
+                checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+                progress_reporter=reporter,
+                verbose=1,
+            ),
+        )
+    results = tuner.fit()
+    errors = [result.error for result in results if result.error is not None]
+    ray.shutdown()
+    if errors:
+        raise RuntimeError(f"{len(errors)} trial(s) failed; the first: {errors[0]}")
+
+
+def _trial_dirname(trial: Any) -> str:
+    spec = TrialSpec.from_dict(trial.config["trial"])
+    return f"{spec.run.name}-seed_{spec.seed}"
+
+
+def read_trial(output: Path, trial: TrialSpec) -> dict[str, Any]:
+    """A finished trial's episode records and evaluation."""
+    folder = trial_folder(output, trial)
+    return {
+        "episodes": read_episodes(folder / "episodes.csv"),
+        "evaluation": json.loads((folder / "evaluation.json").read_text()),
+    }
+
+
+__all__ = [
+    "RunCost",
+    "RunSpec",
+    "Study",
+    "TrialSpec",
+    "calibrate_run",
+    "evaluate_model",
+    "plan",
+    "read_trial",
+    "run_study",
+    "run_trial",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m sb3_convection.study``."""
+    parser = argparse.ArgumentParser(prog="python -m sb3_convection.study", description="Plan, run and report studies.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    plan_parser = commands.add_parser("plan", help="measure each run's cost here and print the study's CPU-hours")
+    plan_parser.add_argument("study", help="a study file, or the name of a shipped study (rbc_cpu.yml)")
+    plan_parser.add_argument("--only", nargs="+", metavar="RUN", help="these runs only")
+    plan_parser.add_argument("--learning-steps", type=int, default=10, help="VecEnv steps with updates to time per run")
+    run_parser = commands.add_parser("run", help="run the study's unfinished trials on Ray Tune")
+    run_parser.add_argument("study", help="a study file, or the name of a shipped study")
+    run_parser.add_argument("--output", required=True, help="the study's folder (results, checkpoints, Ray's files)")
+    run_parser.add_argument("--address", help="join this Ray cluster ('auto', 'ray://host:port') instead of a local Ray")
+    run_parser.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
+    run_parser.add_argument("--only", nargs="+", metavar="RUN", help="these runs only")
+    run_parser.add_argument("--max-concurrent", type=int, help="trials at once (default: one per CPU)")
+    run_parser.add_argument("--device", default="auto", help="torch device of the trials")
+    report_parser = commands.add_parser("report", help="aggregate a study's results into summary.json, summary.md, figures")
+    report_parser.add_argument("output", help="the study's folder")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of ``python -m sb3_convection.study``.
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    """
+    args = build_parser().parse_args(argv)
+    if args.command == "report":
+        from sb3_convection.experiments.study_report import write_report
+
+        write_report(Path(args.output))
+        return
+    study = Study.load(args.study).select(args.only)
+    if args.command == "plan":
+        plan(study, args.learning_steps)
+    else:
+        run_study(study, args.output, args.address, args.resume, args.max_concurrent, args.device)
