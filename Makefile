@@ -11,8 +11,9 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PYTHON) || python3 -m venv $(VENV)
 	# torch first and exactly as pinned: an unpinned torch pulls a CUDA build of several GB
 	$(PIP) torch
-	# the zoo extra too, so that the rl-zoo3 route is tested; users may leave it out
-	$(PIP) --editable ".[dev,zoo]"
+	# the zoo and study extras too, so that the rl-zoo3 route and the Ray Tune study runner are tested;
+	# users may leave them out
+	$(PIP) --editable ".[dev,zoo,study]"
 	touch $(STAMP)
 
 install: $(STAMP)

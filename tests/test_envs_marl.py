@@ -23,6 +23,23 @@ def test_patches_cover_three_segments_centred_with_periodic_wrap():
     assert rbc_marl_v0.parallel_env(compile=False).observation_space("segment_0").shape == (4, 32, 15)
 
 
+def test_recentred_observations_roll_the_whole_field_to_each_agents_segment():
+    columns = patch_columns(48, 10, recentred=True)
+    assert columns.shape == (10, 48) and columns[:, 24].tolist() == [int((j + 0.5) * 4.8) for j in range(10)]
+    assert all(sorted(row.tolist()) == list(range(48)) for row in columns)  # every column, once
+    env = rbc_marl_v0.parallel_env(**SMALL, observation="recentred")
+    observations, _ = env.reset(seed=0)
+    state = env.state()
+    for j, agent in enumerate(env.agents):
+        centre = int((j + 0.5) * 2.4)
+        assert np.array_equal(observations[agent], np.roll(state, 12 - centre, axis=-1))
+    venv = make_marl_vec_env(1, seed=0, **SMALL, observation="recentred")
+    assert venv.observation_space.shape == (4, 16, 24)
+    assert np.array_equal(venv.reset()[3], observations["segment_3"])
+    with pytest.raises(ValueError, match="observation"):
+        rbc_marl_v0.parallel_env(**SMALL, observation="global")
+
+
 def test_parallel_api():
     parallel_api_test(rbc_marl_v0.parallel_env(**SMALL, episode_length=4), num_cycles=6)
 

@@ -5,7 +5,9 @@ channels of :mod:`sb3_convection.envs.batch`, the previous-action channel includ
 segments, its own in the middle, with periodic wrap. Three segments are ``3 w / N`` observation columns
 (14.4 of 48 at the defaults); the patch is the smallest odd number of columns at least that wide (15),
 centred on the column that holds the segment's centre, so it covers the three segments entirely and
-is the same shape for every agent. Agent ``j``'s reward is eq. 11,
+is the same shape for every agent. With ``observation="recentred"`` (Vignon et al.'s formulation) an agent
+sees all columns instead, rolled so that its segment's centre column is the middle one. Agent ``j``'s
+reward is eq. 11,
 ``m [n_shift - (1 - beta) Nu - beta Nu_loc,j]`` with ``beta = 0.0015``; ``state()`` is the full
 observation, for a centralised critic.
 
@@ -37,10 +39,19 @@ from sb3_convection.physics import FlowState
 MULTI_AGENT_DEFAULTS: dict[str, Any] = {"local_weight": 0.0015}
 
 
-def patch_columns(n_columns: int, n_segments: int, segments_per_patch: int = 3) -> torch.Tensor:
-    """Observation columns of each agent's patch, ``(N, W)`` indices with periodic wrap (module docstring)."""
-    width = math.ceil(segments_per_patch * n_columns / n_segments - 1e-9)
-    width += 1 - width % 2  # the next odd number, so the patch centres on a column
+def patch_columns(n_columns: int, n_segments: int, segments_per_patch: int = 3, recentred: bool = False) -> torch.Tensor:
+    """Observation columns of each agent's patch, ``(N, W)`` indices with periodic wrap (module docstring).
+
+    :param n_columns: columns of the full observation.
+    :param n_segments: agents.
+    :param segments_per_patch: segments a patch covers (odd widths: the next odd number of columns).
+    :param recentred: every column, rolled so that the agent's centre column is column ``n_columns // 2``.
+    """
+    if recentred:
+        width = n_columns
+    else:
+        width = math.ceil(segments_per_patch * n_columns / n_segments - 1e-9)
+        width += 1 - width % 2  # the next odd number, so the patch centres on a column
     centres = torch.floor((torch.arange(n_segments, dtype=torch.float64) + 0.5) * n_columns / n_segments).long()
     offsets = torch.arange(width) - width // 2
     return (centres[:, None] + offsets[None, :]) % n_columns
@@ -58,9 +69,14 @@ def agent_infos(flow_info: dict) -> list[dict]:
     return [{**shared, "local_nusselt": float(local)} for local in flow_info["local_nusselt"]]
 
 
+def task_patch_columns(task: ConvectionTask) -> torch.Tensor:
+    """The patch columns of a task's agents, as its ``observation`` mode says."""
+    return patch_columns(task.observation_shape[-1], task.n_segments, recentred=task.observation == "recentred")
+
+
 def patch_space(task: ConvectionTask) -> spaces.Box:
-    channels, height, n_columns = task.observation_shape
-    width = patch_columns(n_columns, task.n_segments).shape[1]
+    channels, height, _ = task.observation_shape
+    width = task_patch_columns(task).shape[1]
     return spaces.Box(-np.inf, np.inf, shape=(channels, height, width), dtype=np.float32)
 
 
@@ -87,7 +103,7 @@ class RBCMarlEnv(ParallelEnv):
         self._batch = ConvectionBatch(self.task, 1)
         self.possible_agents = [f"segment_{j}" for j in range(self.task.n_segments)]
         self.agents: list[str] = []
-        self._columns = patch_columns(self.task.observation_shape[-1], self.task.n_segments)
+        self._columns = task_patch_columns(self.task)
         self._patch_space = patch_space(self.task)
         self._action_space = action_space(1)
         self.state_space = observation_space(self.task)
@@ -172,7 +188,7 @@ class MultiAgentConvectionVecEnv(BatchedVecEnv):
         task = ConvectionTask.from_kwargs(MULTI_AGENT_DEFAULTS, **task_kwargs)
         self.n_flows = n_flows
         self.n_agents = task.n_segments
-        self._columns = patch_columns(task.observation_shape[-1], task.n_segments)
+        self._columns = task_patch_columns(task)
         super().__init__(task, n_flows, task.n_segments, patch_space(task), action_space(1), render_mode)
         self._full_observations = np.zeros((n_flows, *task.observation_shape), dtype=np.float32)
 

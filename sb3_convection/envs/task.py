@@ -41,6 +41,10 @@ class ConvectionTask:
         single-agent reward ignores it (it has no per-segment reward); the multi-agent default is 0.0015.
     :param local_nusselt_wall: the wall(s) over which the local Nu of a segment is taken: ``"both"``
         (the segment's x-range on both walls, as eq. 4 locally), ``"bottom"`` or ``"top"``.
+    :param observation: what an agent of the multi-agent environments observes: ``"patch"``, its local patch
+        of three segments (the paper's), or ``"recentred"``, the whole observation rolled in x so that its
+        own segment is in the middle (Vignon et al.'s multi-agent formulation). The single-agent
+        environment ignores it.
     :param amplitude_cap: ``C`` of eq. 10.
     :param smoothing_fraction: width of the Hermite transitions as a fraction of a segment.
     :param action_scale: wall temperature per unit of action (1:1 by default).
@@ -72,6 +76,7 @@ class ConvectionTask:
     reward_scale: float = 1.0
     local_weight: float = 0.0
     local_nusselt_wall: str = "both"
+    observation: str = "patch"
     amplitude_cap: float = 0.75
     smoothing_fraction: float = 0.1
     action_scale: float = 1.0
@@ -92,6 +97,8 @@ class ConvectionTask:
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if self.local_nusselt_wall not in ("both", "bottom", "top"):
             raise ValueError(f"local_nusselt_wall must be 'both', 'bottom' or 'top', got {self.local_nusselt_wall!r}")
+        if self.observation not in ("patch", "recentred"):
+            raise ValueError(f"observation must be 'patch' or 'recentred', got {self.observation!r}")
         if self.n_segments < 1 or self.episode_length < 1:
             raise ValueError("n_segments and episode_length must be positive")
         if not (math.isfinite(self.action_duration) and self.action_duration > 0):

@@ -22,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_convection.common.noise import DecayingNormalActionNoise
+from sb3_convection.common.torch_layers import ConvEncoder, FlowCnnExtractor
 from sb3_convection.experiments.env_factory import agents_per_flow, episode_length
 
 # name -> "module:class", imported on first use so that an algorithm's dependencies load only when it runs
@@ -42,8 +43,9 @@ COMMAND_LINE_KEYS = ("env", "seed", "verbose", "device", "tensorboard_log", "_in
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 EVALUATED_KEYS = ("policy_kwargs", "replay_buffer_class", "replay_buffer_kwargs")
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck", "decaying-normal")
-# what strings of Python in a config may use: the names rl-zoo3 offers that mean the same thing here
-EVAL_NAMESPACE = {"nn": nn, "th": torch, "np": np}
+# what strings of Python in a config may use: the names rl-zoo3 offers that mean the same thing here, and
+# this package's extractors for the stock algorithms (rl-zoo3's own trainer, under --zoo, knows only its names)
+EVAL_NAMESPACE = {"nn": nn, "th": torch, "np": np, "FlowCnnExtractor": FlowCnnExtractor, "ConvEncoder": ConvEncoder}
 
 
 def shipped_config(name: str) -> Path:

@@ -24,6 +24,9 @@ one of them, e.g. ``rbc_cpu.yml``)::
         env: sb3_convection/RBCSmall-v0
         env_kwargs: {episode_length: 200}
 
+Top-level keys that begin with ``x-`` are ignored: they hold YAML anchors (``&name``) that runs share, e.g.
+``params: {<<: *name, policy: CnnGruPolicy}``.
+
 Every trial trains through :func:`~sb3_convection.experiments.training.setup_training`, as
 ``python -m sb3_convection.train`` does, with the run's config section, overrides and seed, and ``n_timesteps``
 set by the budget. It writes, under ``DIR/trials/<run>/seed_<seed>/``: ``episodes.csv`` (one line per
@@ -48,6 +51,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import socket
 import time
 from collections.abc import Callable, Sequence
@@ -63,7 +67,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_convection.envs import PDController, ZeroController, evaluate_controller
 from sb3_convection.envs.controllers import evaluate_multi_agent
-from sb3_convection.experiments.checkpoints import load_checkpoint_counters, save_checkpoint
+from sb3_convection.experiments.checkpoints import checkpoint_folder, load_checkpoint_counters, save_checkpoint
 from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
@@ -163,7 +167,7 @@ class Study:
         data = yaml.safe_load(path.read_text())
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a study is a mapping with the keys {list(STUDY_KEYS)}")
-        _check_keys(data, STUDY_KEYS, f"{path}")
+        _check_keys({key: value for key, value in data.items() if not str(key).startswith("x-")}, STUDY_KEYS, f"{path}")
         if "study" not in data or not data.get("runs"):
             raise ValueError(f"{path}: a study needs a name ('study') and a list of runs ('runs')")
         evaluation = {**DEFAULT_EVALUATION, **(data.get("evaluation") or {})}
@@ -494,10 +498,12 @@ def plan(study: Study, learning_steps: int = 10) -> list[RunCost]:
 REPORTED = ("episode", "env_steps", "nu_avg", "nu_late", "return", "a_rms", "rolls")
 
 
-def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, device: str) -> None:
+def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, resume: bool, device: str) -> None:
     from ray import tune
 
     trial = TrialSpec.from_dict(config["trial"])
+    if not resume:  # a trial that starts over leaves nothing of an earlier attempt behind
+        shutil.rmtree(trial_checkpoint(Path(output), trial), ignore_errors=True)
 
     def report(record: dict[str, Any], checkpoint_dir: Path | None) -> None:
         metrics = {key: record[key] for key in REPORTED if key in record}
@@ -505,7 +511,12 @@ def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, 
         tune.report(metrics, checkpoint=checkpoint)
 
     checkpoint = tune.get_checkpoint()
-    if checkpoint is None:
+    own = checkpoint_folder(trial_checkpoint(Path(output), trial)) if resume else None
+    if checkpoint is None and own is not None:
+        # Ray's experiment state was lost (killed before its first snapshot, or another machine): the
+        # trial's own checkpoint, written in the same moment as the one it reported, continues it
+        evaluation = run_trial(trial, Path(output), checkpoint_every, own, report=report, device=device)
+    elif checkpoint is None:
         evaluation = run_trial(trial, Path(output), checkpoint_every, report=report, device=device)
     else:
         with checkpoint.as_directory() as folder:
@@ -554,7 +565,9 @@ def run_study(
     else:
         ray.init(address=address)
     trainable = tune.with_resources(
-        tune.with_parameters(_tune_trainable, output=str(output), checkpoint_every=study.checkpoint_every, device=device),
+        tune.with_parameters(
+            _tune_trainable, output=str(output), checkpoint_every=study.checkpoint_every, resume=resume, device=device
+        ),
         {"cpu": 1},
     )
     storage = output / "ray"

@@ -1,0 +1,60 @@
+# What a 2-core CPU completes (run over several sittings; results in benchmarks/results/study/rbc_cpu/):
+# the paper's grid for the feed-forward configurations and the strongest stock baselines, and the small
+# grid (48 x 32) for all six paper configurations and all stock baselines, 3 seeds each at equal
+# environment-step budgets. Every run trains its algorithm's shipped config section with the overrides
+# below. The small grid's episodes are lengthened to the paper's 200 actions (300 time units): its flows
+# coalesce from 4 rolls to 2 as the paper's do, but only from t = 40-150 on, after the 50 actions of
+# RBCSmall-v0's own episodes; its runs then take the paper's budget and noise schedule.
+study: rbc_cpu
+checkpoint_every: 10
+evaluation: {episode_length: 200}
+
+x-small-grid: &small_env {episode_length: 200}
+# the paper grid's schedule on the small grid: noise 0.1 -> 0.01 over 100 episodes, one update per transition
+x-small-single: &small_single {noise_decay_episodes: 100, learning_starts: 1000, buffer_size: 30000, gradient_steps: -1}
+x-small-sac: &small_sac {learning_starts: 1000, buffer_size: 30000, gradient_steps: -1}  # SAC explores by its own entropy
+x-small-marl: &small_marl {noise_decay_episodes: 100, learning_starts: 4000, buffer_size: 300000}
+x-cnn-kwargs: &flow_cnn "dict(features_extractor_class=FlowCnnExtractor, normalize_images=False, net_arch=[256, 256])"
+
+runs:
+  # ---------------------------------------------------------------- paper grid, 96 x 64
+  - {name: maddpg-cnn-paper, algo: maddpg, env: sb3_convection/RBCMarl-v0, seeds: [0, 1, 2], episodes: 150}
+  - {name: conv_td3-cnn-paper, algo: conv_td3, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: null},
+     seeds: [0, 1, 2], episodes: 150}
+  - {name: maddpg-gru-paper, algo: maddpg, env: sb3_convection/RBCMarl-v0, params: {policy: CnnGruPolicy}, seeds: [0], episodes: 40}
+  - {name: td3-cnn-paper, algo: td3, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: *flow_cnn},
+     seeds: [0], episodes: 150}
+  - {name: sac-cnn-paper, algo: sac, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: *flow_cnn},
+     seeds: [0], episodes: 150}
+  - {name: zero-paper, controller: zero, env: sb3_convection/RBC-v0}
+  - {name: pd-paper, controller: pd, env: sb3_convection/RBC-v0}
+  # ---------------------------------------------------------------- small grid, 48 x 32
+  - {name: maddpg-cnn-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: *small_marl, seeds: [0, 1, 2], episodes: 150}
+  - {name: maddpg-gru-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 150}
+  - {name: maddpg-stack4-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_marl, frame_stack: 4}, seeds: [0, 1, 2], episodes: 150}
+  - {name: maddpg-wide-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_marl, policy_kwargs: "dict(features_extractor_kwargs=dict(channels=(16, 48)))"}, seeds: [0, 1, 2], episodes: 150}
+  # Vignon et al.'s multi-agent formulation: every agent sees the whole field, rolled to centre its segment
+  - {name: maddpg-recentred-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, observation: recentred}, params: *small_marl, seeds: [0, 1, 2], episodes: 150}
+  - {name: conv_td3-cnn-small, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: null}, seeds: [0, 1, 2], episodes: 150}
+  - {name: conv_td3-gru-small, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: *small_single, seeds: [0, 1, 2], episodes: 150}
+  - {name: td3-cnn-small, algo: td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
+  - {name: sac-cnn-small, algo: sac, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_sac, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
+  - {name: td3-mlp-small, algo: td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: *small_single, seeds: [0, 1, 2], episodes: 150}
+  - {name: ppo-cnn-small, algo: ppo, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env, seeds: [0, 1, 2], episodes: 150,
+     params: {policy: CnnPolicy, n_steps: 200, batch_size: 200,
+              policy_kwargs: "dict(features_extractor_class=FlowCnnExtractor, normalize_images=False, log_std_init=-2.3, net_arch=dict(pi=[256], vf=[256]))"}}
+  - {name: recurrent_ppo-cnn-small, algo: recurrent_ppo, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env, seeds: [0, 1, 2],
+     episodes: 150, params: {policy: CnnLstmPolicy, n_steps: 200, batch_size: 400,
+     policy_kwargs: "dict(features_extractor_class=FlowCnnExtractor, normalize_images=False, log_std_init=-2.3, lstm_hidden_size=64, net_arch=dict(pi=[256], vf=[256]))"}}
+  - {name: zero-small, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
+  - {name: pd-small, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}

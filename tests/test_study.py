@@ -1,0 +1,245 @@
+"""The study runner: study files, trials that resume to the uninterrupted result (killed for real through Ray),
+the per-episode records and the report."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from stable_baselines3 import TD3
+
+from sb3_convection.experiments import study as study_module
+from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+from sb3_convection.experiments.episodes import actuation_smoothness, late_mean, read_episodes
+from sb3_convection.experiments.study import Study, TrialSpec, run_trial, trial_checkpoint, trial_folder
+from sb3_convection.experiments.study_report import first_crossing, rolling_mean, write_report
+
+SMALL, SMALL_MARL = "sb3_convection/RBCSmall-v0", "sb3_convection/RBCMarlSmall-v0"
+QUICK_ENV = {"episode_length": 4, "compile": False}
+TD3_PARAMS = {"learning_starts": 8, "buffer_size": 500, "noise_decay_episodes": 2, "policy_kwargs": "dict(net_arch=[32, 32])"}
+
+
+def write_study(path: Path, runs: list[dict], checkpoint_every: int = 4, evaluation_length: int = 6) -> Path:
+    data = {"study": "tiny", "checkpoint_every": checkpoint_every, "evaluation": {"episode_length": evaluation_length}}
+    path.write_text(yaml.safe_dump({**data, "runs": runs}))
+    return path
+
+
+def td3_run(episodes: int = 8, **changes) -> dict:
+    run = {"name": "td3-mlp", "algo": "td3", "env": SMALL, "params": dict(TD3_PARAMS), "env_kwargs": dict(QUICK_ENV)}
+    return {**run, "seeds": [0], "episodes": episodes, **changes}
+
+
+def records_without_clock(path: Path) -> list[dict]:
+    return [{key: value for key, value in row.items() if key != "wall_time"} for row in read_episodes(path)]
+
+
+def same_weights(first, second) -> bool:
+    reference = second.policy.state_dict()
+    return all(torch.equal(value, reference[key]) for key, value in first.policy.state_dict().items())
+
+
+# --------------------------------------------------------------------------------------------------
+# study files
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"learning_rat": 0.1}, "learning_rat"),  # a run key
+        ({"algo": "dqn"}, "dqn"),
+        ({"seeds": []}, "seeds"),
+        ({"episodes": 0}, "episodes"),
+        ({"params": {"batch_sise": 8}}, "batch_sise"),  # a hyperparameter, checked against the config
+        ({"controller": "pd"}, "either 'algo'"),
+    ],
+)
+def test_bad_study_files_are_rejected_by_name(tmp_path, change, named):
+    path = write_study(tmp_path / "study.yml", [td3_run(**change)])
+    with pytest.raises(ValueError, match=named):
+        Study.load(path)
+
+
+def test_a_study_reads_its_runs_and_names_unknown_ones(tmp_path):
+    runs = [td3_run(seeds=[0, 3]), {"name": "pd", "controller": "pd", "env": SMALL, "env_kwargs": {"compile": False}}]
+    study = Study.load(write_study(tmp_path / "study.yml", runs))
+    assert [trial.key for trial in study.trials()] == ["td3-mlp/seed_0", "td3-mlp/seed_3"]  # controllers have none
+    assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {"episode_length": 6}
+    assert Path(study.runs[0].config).name == "td3.yml"  # the shipped config by default
+    with pytest.raises(ValueError, match="nope"):
+        study.select(["nope"])
+    assert TrialSpec.from_dict(study.trials()[1].to_dict()) == study.trials()[1]
+
+
+@pytest.mark.parametrize("name", ["rbc_cpu.yml", "rbc_paper.yml", "rbc_sensitivity.yml"])
+def test_the_shipped_studies_load(name):
+    study = Study.load(name)  # found among the shipped studies; every run's config section is validated
+    assert study.trials()
+
+
+# --------------------------------------------------------------------------------------------------
+# records
+def test_the_smoothness_measures_on_a_known_actuation():
+    actions = np.array([[0.5, -0.5, 0.5, -0.5], [0.5, -0.5, 0.5, -0.5], [-0.5, 0.5, -0.5, 0.5]])
+    measured = actuation_smoothness(actions)
+    assert measured["spatial_roughness"] == pytest.approx(1.0)  # every neighbour differs by 1, the wrap too
+    assert measured["temporal_jitter"] == pytest.approx(0.5)  # one of the two steps changes every segment by 1
+    assert measured["a_rms"] == pytest.approx(0.5)
+    assert late_mean(list(range(10))) == pytest.approx(8.5)  # the last 20 %: 8 and 9
+
+
+def test_the_rolling_mean_and_the_first_crossing():
+    assert np.allclose(rolling_mean(np.arange(1.0, 13.0), 10)[[0, 9, 11]], [1.0, 5.5, 7.5])
+    episodes = [{"episode": i + 1, "nu_late": value, "wall_time": 360.0 * (i + 1)} for i, value in enumerate([2.5] * 5 + [1.5] * 15)]
+    assert first_crossing(episodes, 2.0) == (10, 1.0)  # the rolling mean reaches 2.0 at the tenth episode
+    assert first_crossing(episodes, 1.0) is None
+
+
+# --------------------------------------------------------------------------------------------------
+# trials and their checkpoints
+def test_a_trial_writes_its_records_model_and_evaluation(tmp_path):
+    study = Study.load(write_study(tmp_path / "study.yml", [td3_run(episodes=6)]))
+    trial = study.trials()[0]
+    evaluation = run_trial(trial, tmp_path / "out", study.checkpoint_every)
+    folder = trial_folder(tmp_path / "out", trial)
+    rows = read_episodes(folder / "episodes.csv")
+    assert len(rows) == 8  # 6 episodes rounded up to two rounds of the 4 environments
+    assert [row["episode"] for row in rows] == list(range(1, 9)) and rows[-1]["env_steps"] == 32
+    assert all(2.0 < row["nu_avg"] < 3.0 and 0 < row["a_rms"] <= 0.75 for row in rows)
+    assert evaluation["length"] == 6 and np.asarray(evaluation["final_temperature"]).shape == (16, 24)
+    assert json.loads((folder / "trial.json").read_text())["status"] == "finished"
+    assert TD3.load(folder / "model.zip").num_timesteps == 32
+
+
+class Interrupt(Exception):
+    pass
+
+
+@pytest.mark.parametrize(
+    "run",
+    [
+        td3_run(episodes=12),
+        {  # the recurrent path: GRU states carried through collection and windows from the stored states
+            "name": "conv-td3-gru",
+            "algo": "conv_td3",
+            "env": SMALL,
+            "params": {"policy": "MlpGruPolicy", "policy_kwargs": "dict(hidden_size=8)", "learning_starts": 64, "batch_size": 4,
+                       "sequence_length": 4, "burn_in": 1, "buffer_size": 500, "noise_decay_episodes": 2},
+            "env_kwargs": {**QUICK_ENV, "episode_length": 5},
+            "seeds": [1],
+            "episodes": 16,
+        },
+        {  # the multi-agent VecEnv and the agent-block buffer
+            "name": "maddpg",
+            "algo": "maddpg",
+            "env": SMALL_MARL,
+            "params": {"learning_starts": 40, "batch_size": 4, "buffer_size": 800, "noise_decay_episodes": 2},
+            "env_kwargs": {**QUICK_ENV, "n_segments": 4},
+            "seeds": [2],
+            "episodes": 6,
+        },
+    ],
+    ids=["td3", "conv_td3-gru", "maddpg"],
+)
+def test_a_trial_continued_from_its_checkpoint_repeats_the_uninterrupted_one(tmp_path, run):
+    study = Study.load(write_study(tmp_path / "study.yml", [run], checkpoint_every=2))
+    trial = study.trials()[0]
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    run_trial(trial, whole, study.checkpoint_every)
+
+    def stop_after_first_checkpoint(record, checkpoint):
+        if checkpoint is not None:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_trial(trial, parts, study.checkpoint_every, report=stop_after_first_checkpoint)
+    run_trial(trial, parts, study.checkpoint_every, resume_from=trial_checkpoint(parts, trial))
+    algorithm = study_module.ALGORITHMS[run["algo"]]
+    first, second = (trial_folder(root, trial) for root in (whole, parts))
+    module, name = algorithm.split(":")
+    cls = getattr(__import__(module, fromlist=[name]), name)
+    assert same_weights(cls.load(first / "model.zip"), cls.load(second / "model.zip"))
+    assert records_without_clock(first / "episodes.csv") == records_without_clock(second / "episodes.csv")
+
+
+def test_a_missing_or_corrupt_checkpoint_is_named(tmp_path):
+    from sb3_convection.envs import make_convection_vec_env
+
+    env = make_convection_vec_env(SMALL, 1, compile=False, **{"episode_length": 4})
+    with pytest.raises(CheckpointError, match="no complete checkpoint"):
+        load_checkpoint(TD3, tmp_path / "none", env)
+    model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]})
+    folder = save_checkpoint(model, tmp_path / "checkpoint", {"episodes": 3})
+    (folder / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        load_checkpoint(TD3, folder, env)
+
+
+def test_a_checkpoint_replaces_the_previous_one_whole(tmp_path):
+    from sb3_convection.envs import make_convection_vec_env
+    from sb3_convection.experiments.checkpoints import load_checkpoint_counters
+
+    env = make_convection_vec_env(SMALL, 1, compile=False, **{"episode_length": 4})
+    model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]})
+    save_checkpoint(model, tmp_path / "checkpoint", {"episodes": 1})
+    save_checkpoint(model, tmp_path / "checkpoint", {"episodes": 2})
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["checkpoint"]  # no partial or previous folder left
+    assert load_checkpoint_counters(tmp_path / "checkpoint") == {"episodes": 2}
+    # a kill between the two renames leaves only the previous checkpoint, which is found
+    (tmp_path / "checkpoint").rename(tmp_path / "checkpoint.previous")
+    assert load_checkpoint_counters(tmp_path / "checkpoint") == {"episodes": 2}
+
+
+# --------------------------------------------------------------------------------------------------
+# the command line on Ray Tune, killed and resumed
+def study_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sb3_convection.study", *args]
+
+
+def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(tmp_path):
+    pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
+    runs = [td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6}), {"name": "zero", "controller": "zero", "env": SMALL, "env_kwargs": {"compile": False}}]
+    path = write_study(tmp_path / "study.yml", runs, checkpoint_every=8)
+    study = Study.load(path)
+    trial = study.trials()[0]
+    run_trial(trial, tmp_path / "whole", study.checkpoint_every)
+
+    output = tmp_path / "killed"
+    environment = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    process = subprocess.Popen(
+        study_command("run", str(path), "--output", str(output)),
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=environment, start_new_session=True,
+    )
+    checkpoint = trial_checkpoint(output, trial) / "training_state.pkl"
+    deadline = time.monotonic() + 240
+    while not checkpoint.is_file() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)  # the driver, Ray and the trial's worker: a machine cut off
+    process.wait()
+    assert checkpoint.is_file() and not (trial_folder(output, trial) / "evaluation.json").is_file()
+
+    result = subprocess.run(study_command("run", str(path), "--output", str(output), "--resume"), capture_output=True, text=True, env=environment, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    first, second = trial_folder(tmp_path / "whole", trial), trial_folder(output, trial)
+    assert same_weights(TD3.load(first / "model.zip"), TD3.load(second / "model.zip"))
+    assert records_without_clock(first / "episodes.csv") == records_without_clock(second / "episodes.csv")
+    again = subprocess.run(study_command("run", str(path), "--output", str(output)), capture_output=True, text=True, env=environment, timeout=300)
+    assert "0 trial(s) to run, 1 finished" in again.stdout  # finished trials are skipped
+
+    summary = write_report(output)
+    rows = {row["run"]: row for row in summary["rows"]}
+    assert rows["td3-mlp"]["seeds"] == [0] and rows["td3-mlp"]["episodes"] == 48 and rows["td3-mlp"]["grid"] == "48x32"
+    assert rows["zero"]["algo"] is None and rows["zero"]["eval_nu_late_median"] == pytest.approx(2.5464, abs=1e-3)
+    for key in ("eval_nu_late_median", "eval_nu_late_min", "eval_nu_late_max", "eval_nu_avg_median", "episodes_to_2_0_median",
+                "episodes_to_1_9_median", "wall_hours_median", "env_steps", "policy"):
+        assert key in rows["td3-mlp"]
+    assert {path.name for path in (output / "figures").iterdir()} == {
+        "training_48x32.png", "evaluation_48x32.png", "actuation_48x32.png", "fields_48x32.png"
+    }
+    assert "td3-mlp" in (output / "summary.md").read_text()
+    assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip"]
