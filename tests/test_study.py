@@ -95,7 +95,9 @@ def test_the_smoothness_measures_on_a_known_actuation():
 
 def test_the_rolling_mean_and_the_first_crossing():
     assert np.allclose(rolling_mean(np.arange(1.0, 13.0), 10)[[0, 9, 11]], [1.0, 5.5, 7.5])
-    episodes = [{"episode": i + 1, "nu_late": value, "wall_time": 360.0 * (i + 1)} for i, value in enumerate([2.5] * 5 + [1.5] * 15)]
+    episodes = [
+        {"episode": i + 1, "nu_late": value, "wall_time": 360.0 * (i + 1)} for i, value in enumerate([2.5] * 5 + [1.5] * 15)
+    ]
     assert first_crossing(episodes, 2.0) == (10, 1.0)  # the rolling mean reaches 2.0 at the tenth episode
     assert first_crossing(episodes, 1.0) is None
 
@@ -128,8 +130,16 @@ class Interrupt(Exception):
             "name": "conv-td3-gru",
             "algo": "conv_td3",
             "env": SMALL,
-            "params": {"policy": "MlpGruPolicy", "policy_kwargs": "dict(hidden_size=8)", "learning_starts": 64, "batch_size": 4,
-                       "sequence_length": 4, "burn_in": 1, "buffer_size": 500, "noise_decay_episodes": 2},
+            "params": {
+                "policy": "MlpGruPolicy",
+                "policy_kwargs": "dict(hidden_size=8)",
+                "learning_starts": 64,
+                "batch_size": 4,
+                "sequence_length": 4,
+                "burn_in": 1,
+                "buffer_size": 500,
+                "noise_decay_episodes": 2,
+            },
             "env_kwargs": {**QUICK_ENV, "episode_length": 5},
             "seeds": [1],
             "episodes": 16,
@@ -203,7 +213,10 @@ def study_command(*args: str) -> list[str]:
 
 def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(tmp_path):
     pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
-    runs = [td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6}), {"name": "zero", "controller": "zero", "env": SMALL, "env_kwargs": {"compile": False}}]
+    runs = [
+        td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6}),
+        {"name": "zero", "controller": "zero", "env": SMALL, "env_kwargs": {"compile": False}},
+    ]
     path = write_study(tmp_path / "study.yml", runs, checkpoint_every=8)
     study = Study.load(path)
     trial = study.trials()[0]
@@ -213,7 +226,10 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     environment = {**os.environ, "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
         study_command("run", str(path), "--output", str(output)),
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=environment, start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=environment,
+        start_new_session=True,
     )
     checkpoint = trial_checkpoint(output, trial) / "training_state.pkl"
     deadline = time.monotonic() + 240
@@ -223,23 +239,43 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     process.wait()
     assert checkpoint.is_file() and not (trial_folder(output, trial) / "evaluation.json").is_file()
 
-    result = subprocess.run(study_command("run", str(path), "--output", str(output), "--resume"), capture_output=True, text=True, env=environment, timeout=600)
+    result = subprocess.run(
+        study_command("run", str(path), "--output", str(output), "--resume"),
+        capture_output=True,
+        text=True,
+        env=environment,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     first, second = trial_folder(tmp_path / "whole", trial), trial_folder(output, trial)
     assert same_weights(TD3.load(first / "model.zip"), TD3.load(second / "model.zip"))
     assert records_without_clock(first / "episodes.csv") == records_without_clock(second / "episodes.csv")
-    again = subprocess.run(study_command("run", str(path), "--output", str(output)), capture_output=True, text=True, env=environment, timeout=300)
+    again = subprocess.run(
+        study_command("run", str(path), "--output", str(output)), capture_output=True, text=True, env=environment, timeout=300
+    )
     assert "0 trial(s) to run, 1 finished" in again.stdout  # finished trials are skipped
 
     summary = write_report(output)
     rows = {row["run"]: row for row in summary["rows"]}
     assert rows["td3-mlp"]["seeds"] == [0] and rows["td3-mlp"]["episodes"] == 48 and rows["td3-mlp"]["grid"] == "48x32"
     assert rows["zero"]["algo"] is None and rows["zero"]["eval_nu_late_median"] == pytest.approx(2.5464, abs=1e-3)
-    for key in ("eval_nu_late_median", "eval_nu_late_min", "eval_nu_late_max", "eval_nu_avg_median", "episodes_to_2_0_median",
-                "episodes_to_1_9_median", "wall_hours_median", "env_steps", "policy"):
+    for key in (
+        "eval_nu_late_median",
+        "eval_nu_late_min",
+        "eval_nu_late_max",
+        "eval_nu_avg_median",
+        "episodes_to_2_0_median",
+        "episodes_to_1_9_median",
+        "wall_hours_median",
+        "env_steps",
+        "policy",
+    ):
         assert key in rows["td3-mlp"]
     assert {path.name for path in (output / "figures").iterdir()} == {
-        "training_48x32.png", "evaluation_48x32.png", "actuation_48x32.png", "fields_48x32.png"
+        "training_48x32.png",
+        "evaluation_48x32.png",
+        "actuation_48x32.png",
+        "fields_48x32.png",
     }
     assert "td3-mlp" in (output / "summary.md").read_text()
     assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip"]

@@ -17,7 +17,7 @@ is false for float32), and nothing here does either.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import torch
@@ -53,12 +53,29 @@ def as_channels_last(observations: Tensor) -> Tensor:
     return observations.contiguous(memory_format=torch.channels_last)
 
 
+class ChannelsLastConvolutions(BaseFeaturesExtractor):
+    """An extractor whose ``convolutions`` keep channels-last weights, also through SB3's initialisation.
+
+    SB3's on-policy algorithms (PPO, A2C, sb3-contrib's RecurrentPPO) initialise every convolution with
+    ``nn.init.orthogonal_``, which views the weight as a matrix: a channels-last weight cannot be viewed so.
+    ``apply`` therefore runs on contiguous weights and restores the layout afterwards.
+    """
+
+    convolutions: nn.Module
+
+    def apply(self, fn: Callable[[nn.Module], None]) -> ChannelsLastConvolutions:
+        self.convolutions.to(memory_format=torch.contiguous_format)
+        super().apply(fn)
+        channels_last(self.convolutions)
+        return self
+
+
 def flattened_size(module: nn.Module, observation_space: gym.spaces.Box) -> int:
     with torch.no_grad():
         return int(module(torch.zeros(1, *observation_space.shape)).shape[1])
 
 
-class ConvEncoder(BaseFeaturesExtractor):
+class ConvEncoder(ChannelsLastConvolutions):
     """The convolutional stack alone, flattened (768 features on a 32 x 48 observation).
 
     :param observation_space: a ``Box`` of shape ``(C, H, W)``.
@@ -97,7 +114,7 @@ class FlowCnnExtractor(BaseFeaturesExtractor):
         return self.head(self.encoder(observations))
 
 
-class LocalPatchExtractor(BaseFeaturesExtractor):
+class LocalPatchExtractor(ChannelsLastConvolutions):
     """The paper's multi-agent trunk: ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` per entry of ``channels``, flattened.
 
     768 features on the default 4 x 32 x 15 patch, so that ``Linear 64, ReLU, Linear 1`` after it makes the

@@ -49,6 +49,7 @@ several sittings from its committed results alone. Ray's own files and the check
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
@@ -527,6 +528,7 @@ def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, 
 def run_study(
     study: Study,
     output: str | Path,
+    only: Sequence[str] | None = None,
     address: str | None = None,
     resume: bool = False,
     max_concurrent: int | None = None,
@@ -534,8 +536,9 @@ def run_study(
 ) -> None:
     """Run the unfinished trials of ``study`` on Ray Tune and evaluate its controllers; see the module docstring.
 
-    :param study: the study (possibly restricted with :meth:`Study.select`).
+    :param study: the study.
     :param output: the study's folder.
+    :param only: run these runs only (several processes or sittings may share a folder, each with its runs).
     :param address: a Ray cluster to join (``"auto"``, ``"ray://host:port"``); ``None`` starts a local Ray.
     :param resume: continue an interrupted run of this study in ``output`` from its trials' checkpoints.
     :param max_concurrent: trials at once (default: as many as the CPUs allow).
@@ -551,12 +554,13 @@ def run_study(
     output.mkdir(parents=True, exist_ok=True)
     (output / ".gitignore").write_text("".join(f"{pattern}\n" for pattern in IGNORED_OUTPUTS))
     _write_json(output / "study.json", {"study": study.name, "file": str(study.path), "runs": [asdict(r) for r in study.runs]})
-    for run in study.runs:
+    selection = study.select(only)
+    for run in selection.runs:
         if run.controller is not None and not (output / "trials" / run.name / "evaluation.json").is_file():
             print(f"evaluating controller run {run.name}", flush=True)
             evaluate_controller_run(run, output)
-    pending = [trial for trial in study.trials() if not is_finished(output, trial)]
-    finished = len(study.trials()) - len(pending)
+    pending = [trial for trial in selection.trials() if not is_finished(output, trial)]
+    finished = len(selection.trials()) - len(pending)
     print(f"study {study.name}: {len(pending)} trial(s) to run, {finished} finished", flush=True)
     if not pending:
         return
@@ -571,7 +575,9 @@ def run_study(
         {"cpu": 1},
     )
     storage = output / "ray"
-    experiment = storage / study.name
+    # one Ray experiment per selection of runs, so that processes running different runs never share one
+    name = study.name if not only else f"{study.name}-{hashlib.sha1(','.join(sorted(only)).encode()).hexdigest()[:8]}"
+    experiment = storage / name
     if resume and tune.Tuner.can_restore(str(experiment)):
         tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, resume_errored=True)
     else:
@@ -584,7 +590,7 @@ def run_study(
             param_space={"trial": tune.grid_search([trial.to_dict() for trial in pending])},
             tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, trial_dirname_creator=_trial_dirname),
             run_config=tune.RunConfig(
-                name=study.name,
+                name=name,
                 storage_path=str(storage),
                 checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
                 progress_reporter=reporter,
@@ -658,8 +664,8 @@ def main(argv: list[str] | None = None) -> None:
 
         write_report(Path(args.output))
         return
-    study = Study.load(args.study).select(args.only)
+    study = Study.load(args.study)
     if args.command == "plan":
-        plan(study, args.learning_steps)
+        plan(study.select(args.only), args.learning_steps)
     else:
-        run_study(study, args.output, args.address, args.resume, args.max_concurrent, args.device)
+        run_study(study, args.output, args.only, args.address, args.resume, args.max_concurrent, args.device)
