@@ -111,6 +111,10 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 
     :param args: the parsed command line (:func:`build_parser`).
     """
+    if args.pretrained:
+        return evaluate_pretrained(args)
+    if args.algo is None:
+        raise ValueError("--algo is required (unless --pretrained names a shipped controller)")
     multi_agent = args.env in MULTI_AGENT_ENVS
     if not multi_agent and not is_convection_env(args.env):
         raise ValueError(f"{args.env} is not a convection environment, whose metrics this writes")
@@ -157,12 +161,38 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+def evaluate_pretrained(args: argparse.Namespace) -> dict[str, Any]:
+    """Evaluate the shipped controller ``args.pretrained`` on the environment of its card; write and return the metrics."""
+    from sb3_convection import pretrained
+
+    if args.num_threads > 0:
+        torch.set_num_threads(args.num_threads)
+    set_random_seed(args.seed)
+    card = pretrained.card(args.pretrained)
+    model = pretrained.load(args.pretrained, device=args.device)
+    env = pretrained.make_env(args.pretrained, **(args.env_kwargs or {}))
+    print(f"evaluating the shipped controller {args.pretrained} on {card['env']} for {args.n_episodes} episode(s)")
+    episodes = {"n_episodes": args.n_episodes, "seed": args.seed, "deterministic": not args.stochastic}
+    evaluate_episodes = evaluate_multi_agent if card["env"] in MULTI_AGENT_ENVS else evaluate_controller
+    metrics = evaluate_episodes(env, model, **episodes)
+    env.close()
+    result = {"pretrained": args.pretrained, "algo": card["algo"], "env": card["env"], "seed": args.seed, **metrics}
+    output = Path(args.output or f"{args.pretrained}.evaluation.json")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(json.dumps(result, indent=1))
+    print(
+        f"mean Nu {metrics['mean_nusselt']:.4f} (paper, H), final Nu {metrics['final_nusselt']:.4f}; "
+        f"the card's evaluation: mean Nu {card['evaluation']['nu_avg']:.4f}; wrote {output}"
+    )
+    return result
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m sb3_convection.evaluate`` (``rl_zoo3.enjoy``'s names where they exist)."""
     parser = argparse.ArgumentParser(
         prog="python -m sb3_convection.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
+    parser.add_argument("--algo", choices=sorted(ALGORITHMS), help="the algorithm of the run (not with --pretrained)")
     parser.add_argument("--env", default="sb3_convection/RBC-v0")
     parser.add_argument("-f", "--folder", default="logs", help="log folder of the training")
     parser.add_argument("--exp-id", type=int, default=0, help="run id (0: the latest)")
@@ -171,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     choice.add_argument("--load-checkpoint", type=int, metavar="STEPS", help="the checkpoint after STEPS timesteps")
     choice.add_argument("--load-last-checkpoint", action="store_true")
     choice.add_argument("--model", help="a model file, instead of looking in the log folder")
+    choice.add_argument(
+        "--pretrained", metavar="NAME", help="a controller shipped with the package (sb3_convection.pretrained)"
+    )
     parser.add_argument("--n-episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the deterministic ones")

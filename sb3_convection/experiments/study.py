@@ -54,6 +54,7 @@ import json
 import os
 import shutil
 import socket
+import subprocess
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -336,7 +337,8 @@ def run_trial(
     run, folder = trial.run, trial_folder(output, trial)
     folder.mkdir(parents=True, exist_ok=True)
     hyperparams = run.hyperparameters()
-    _write_json(folder / "trial.json", {**trial.to_dict(), "hyperparameters": hyperparams, "status": "training"})
+    record = {**trial.to_dict(), "hyperparameters": hyperparams, "commit": code_commit()}
+    _write_json(folder / "trial.json", {**record, "status": "training"})
     counters = load_checkpoint_counters(resume_from) if resume_from is not None else {}
     assert run.algo is not None
     env, model = setup_training(run.algo, run.env, hyperparams, trial.seed, resume_from=resume_from, device=device, verbose=0)
@@ -360,7 +362,7 @@ def run_trial(
         wall_time=metrics.wall_time, env_steps=model.num_timesteps // agents_per_flow(env), host=socket.gethostname()
     )
     _write_json(folder / "evaluation.json", evaluation)
-    _write_json(folder / "trial.json", {**trial.to_dict(), "hyperparameters": hyperparams, "status": "finished"})
+    _write_json(folder / "trial.json", {**record, "status": "finished"})
     return evaluation
 
 
@@ -393,6 +395,73 @@ def evaluate_controller_run(run: RunSpec, output: Path) -> dict[str, Any]:
     _write_json(folder / "evaluation.json", evaluation)
     _write_json(folder / "trial.json", {"run": asdict(run), "status": "finished"})
     return evaluation
+
+
+def code_commit() -> str | None:
+    """The git commit of this package's source (with ``-dirty`` when it has changes), or ``None`` outside a checkout."""
+    source = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(source), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        status = subprocess.run(["git", "-C", str(source), "status", "--porcelain", "--", "."], capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return commit.stdout.strip() + ("-dirty" if status.stdout.strip() else "")
+
+
+def ship(output: Path, run_name: str, name: str, seed: int | None = None, destination: Path | None = None) -> Path:
+    """Copy a finished trial's model into the shipped controllers (:mod:`sb3_convection.pretrained`) with its card.
+
+    :param output: the study's folder.
+    :param run_name: the run.
+    :param name: the controller's name.
+    :param seed: the trial; by default the seed whose evaluation ``nu_late`` is the lowest.
+    :param destination: the models folder (default: the package's).
+    :return: the model file written.
+    """
+    from sb3_convection.pretrained import models_folder
+
+    study = json.loads((Path(output) / "study.json").read_text())
+    runs = {run["name"]: run for run in study["runs"]}
+    if run_name not in runs or runs[run_name]["algo"] is None:
+        raise ValueError(f"no trained run {run_name!r} in {output}; runs: {sorted(r for r in runs if runs[r]['algo'])}")
+    run = RunSpec(**{**runs[run_name], "seeds": tuple(runs[run_name]["seeds"])})
+    finished = [TrialSpec(run, s) for s in run.seeds if is_finished(Path(output), TrialSpec(run, s))]
+    if not finished:
+        raise ValueError(f"run {run_name!r} has no finished trial in {output}")
+    evaluations = {
+        trial.seed: json.loads((trial_folder(Path(output), trial) / "evaluation.json").read_text()) for trial in finished
+    }
+    if seed is None:
+        seed = min(evaluations, key=lambda s: evaluations[s]["nu_late"])
+    if seed not in evaluations:
+        raise ValueError(f"seed {seed} of run {run_name!r} has not finished; finished: {sorted(evaluations)}")
+    trial = TrialSpec(run, seed)
+    folder = trial_folder(Path(output), trial)
+    record = json.loads((folder / "trial.json").read_text())
+    evaluation = evaluations[seed]
+    card = {
+        "name": name,
+        "study": study["study"],
+        "run": run_name,
+        "seed": seed,
+        "algo": run.algo,
+        "env": run.env,
+        "policy": record["hyperparameters"]["policy"],
+        "episodes": run.episodes,
+        "env_steps": evaluation.get("env_steps"),
+        "wall_hours": evaluation.get("wall_time", 0.0) / 3600,
+        "hyperparameters": record["hyperparameters"],
+        "evaluation_env_kwargs": run.evaluation_env_kwargs(record["hyperparameters"]),
+        "evaluation": {
+            key: evaluation[key] for key in ("nu_late", "nu_avg", "final_nusselt", "mean_nusselt_depth", "final_rolls")
+        },
+        "commit": record.get("commit"),
+    }
+    destination = Path(destination) if destination is not None else models_folder()
+    destination.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(folder / "model.zip", destination / f"{name}.zip")
+    _write_json(destination / f"{name}.json", card)
+    return destination / f"{name}.zip"
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -650,6 +719,11 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.add_argument("--device", default="auto", help="torch device of the trials")
     report_parser = commands.add_parser("report", help="aggregate a study's results into summary.json, summary.md, figures")
     report_parser.add_argument("output", help="the study's folder")
+    ship_parser = commands.add_parser("ship", help="copy a trial's model into the package's pretrained controllers")
+    ship_parser.add_argument("output", help="the study's folder")
+    ship_parser.add_argument("--run", required=True, help="the run")
+    ship_parser.add_argument("--name", required=True, help="the controller's name")
+    ship_parser.add_argument("--seed", type=int, help="the trial (default: the seed with the lowest evaluation Nu_late)")
     return parser
 
 
@@ -663,6 +737,9 @@ def main(argv: list[str] | None = None) -> None:
         from sb3_convection.experiments.study_report import write_report
 
         write_report(Path(args.output))
+        return
+    if args.command == "ship":
+        print(f"wrote {ship(Path(args.output), args.run, args.name, args.seed)}")
         return
     study = Study.load(args.study)
     if args.command == "plan":
