@@ -279,3 +279,63 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     }
     assert "td3-mlp" in (output / "summary.md").read_text()
     assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip"]
+
+
+# --------------------------------------------------------------------------------------------------
+# the critic's values against the returns, and shipped controllers
+def test_discounted_returns_follow_the_recursion():
+    from sb3_convection.experiments.value_check import discounted_returns
+
+    rewards = np.array([[1.0, 0.0], [1.0, 2.0], [1.0, 0.0]])
+    assert np.allclose(discounted_returns(rewards, 0.5), [[1.75, 1.0], [1.5, 2.0], [1.0, 0.0]])
+
+
+def test_the_value_check_compares_the_critic_with_the_rollout(tmp_path):
+    from stable_baselines3 import SAC
+
+    from sb3_convection.envs import make_convection_vec_env
+    from sb3_convection.experiments.value_check import critic_value_check
+
+    env = make_convection_vec_env(SMALL, 1, compile=False, episode_length=4)
+    model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]}, gamma=0.5, seed=0)
+    check = critic_value_check(model, SMALL, {"compile": False}, steps=3, tail=6)
+    assert len(check["q"]) == len(check["returns"]) == 3 and check["tail_discount"] == pytest.approx(0.5**6)
+    assert check["bias_mean"] == pytest.approx(np.mean(check["q"]) - np.mean(check["returns"]), abs=1e-4)
+    # the same rollout by hand: the first step's value and its return over the 9 steps
+    rollout = make_convection_vec_env(SMALL, 1, compile=False, episode_length=9)
+    observation, rewards = rollout.reset(), []
+    action, _ = model.predict(observation, deterministic=True)
+    with torch.no_grad():
+        first_q = float(model.critic(torch.as_tensor(observation), torch.as_tensor(action))[0])
+    for _ in range(9):
+        action, _ = model.predict(observation, deterministic=True)
+        observation, reward, _, _ = rollout.step(action)
+        rewards.append(float(reward[0]))
+    assert check["q"][0] == pytest.approx(first_q, abs=1e-5)
+    assert check["returns"][0] == pytest.approx(sum(0.5**k * r for k, r in enumerate(rewards)), abs=1e-5)
+    assert critic_value_check(SAC("MlpPolicy", env, buffer_size=100), SMALL, {"compile": False}) is None  # soft values
+
+
+def test_a_shipped_controller_loads_with_its_card_and_evaluates(tmp_path, monkeypatch):
+    from sb3_convection import pretrained
+    from sb3_convection.experiments.evaluation import main as evaluate_main
+    from sb3_convection.experiments.study import ship
+
+    study = Study.load(write_study(tmp_path / "study.yml", [td3_run(episodes=4, seeds=[0, 1])]))
+    output = tmp_path / "out"
+    for trial in study.trials():
+        run_trial(trial, output, study.checkpoint_every)
+    study_module._write_json(output / "study.json", {"study": "tiny", "runs": [study_module.asdict(study.runs[0])]})
+    monkeypatch.setattr(pretrained, "models_folder", lambda: tmp_path / "models")
+    with pytest.raises(ValueError, match="no trained run"):
+        ship(output, "nope", "x", destination=tmp_path / "models")
+    ship(output, "td3-mlp", "tiny-td3", destination=tmp_path / "models")
+    card = pretrained.card("tiny-td3")
+    evaluations = [json.loads((trial_folder(output, t) / "evaluation.json").read_text())["nu_late"] for t in study.trials()]
+    assert card["seed"] == int(np.argmin(evaluations)) and card["evaluation"]["nu_late"] == min(evaluations)
+    assert pretrained.list() == ["tiny-td3"] and card["algo"] == "td3" and card["evaluation_env_kwargs"]["episode_length"] == 6
+    assert isinstance(pretrained.load("tiny-td3"), TD3)
+    result = evaluate_main(["--pretrained", "tiny-td3", "-o", str(tmp_path / "eval.json")])
+    assert result["mean_nusselt"] == pytest.approx(card["evaluation"]["nu_avg"], rel=1e-6)  # deterministic: the same episode
+    with pytest.raises(ValueError, match="no pretrained controller"):
+        pretrained.card("missing")

@@ -32,7 +32,8 @@ Every trial trains through :func:`~sb3_convection.experiments.training.setup_tra
 set by the budget. It writes, under ``DIR/trials/<run>/seed_<seed>/``: ``episodes.csv`` (one line per
 episode, :data:`~sb3_convection.experiments.episodes.EPISODE_FIELDS`), ``model.zip`` (the final model),
 ``evaluation.json`` (a deterministic episode from the uncontrolled steady state, with its Nu in both
-normalisations, the actions and the final temperature field) and ``trial.json`` (what was run, and its
+normalisations, the actions and the final temperature field, and the critic's values against the returns
+that follow, :mod:`~sb3_convection.experiments.value_check`) and ``trial.json`` (what was run, and its
 status). A controller run writes ``evaluation.json`` and ``trial.json`` in ``DIR/trials/<run>/``.
 
 ``run`` executes the trials on Ray Tune, one CPU and one torch thread each, on an embedded local Ray
@@ -74,6 +75,7 @@ from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, 
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
+from sb3_convection.experiments.value_check import critic_value_check
 
 CONTROLLERS = ("zero", "pd")
 STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
@@ -358,6 +360,10 @@ def run_trial(
     env.close()
     model.save(folder / "model.zip")
     evaluation = evaluate_model(model, run, hyperparams)
+    eval_kwargs, steps = run.evaluation_env_kwargs(hyperparams), run.evaluation["episode_length"]
+    evaluation["value_check"] = critic_value_check(
+        model, run.env, eval_kwargs, steps, frame_stack=hyperparams.get("frame_stack")
+    )
     evaluation.update(
         wall_time=metrics.wall_time, env_steps=model.num_timesteps // agents_per_flow(env), host=socket.gethostname()
     )

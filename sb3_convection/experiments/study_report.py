@@ -113,7 +113,8 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     ``eval_nu_late_median/min/max``, ``eval_nu_avg_median``, ``eval_rolls`` (final roll counts, per seed),
     ``episodes_to_2_0_median``, ``episodes_to_1_9_median``, ``hours_to_2_0_median``, ``hours_to_1_9_median``,
     ``wall_hours_median``, and over the last 50 training episodes (medians over seeds) ``late_nu_late``,
-    ``late_spatial_roughness``, ``late_temporal_jitter``, ``late_a_rms``.
+    ``late_spatial_roughness``, ``late_temporal_jitter``, ``late_a_rms``, and the critic's check (medians over
+    seeds): ``value_q_mean_median``, ``value_return_mean_median``, ``value_relative_bias_median``.
     """
     task = task_of(run["env"], run["env_kwargs"])
     evaluations = [trial["evaluation"] for trial in trials]
@@ -141,6 +142,10 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
         row[f"episodes_to_{name}_median"] = _median([c[0] if c else None for c in crossings]) if trained else None
         row[f"hours_to_{name}_median"] = _median([c[1] if c else None for c in crossings]) if trained else None
     row["wall_hours_median"] = _median([trial["episodes"][-1]["wall_time"] / 3600 for trial in trained]) if trained else None
+    checks = [value["value_check"] for value in evaluations if value.get("value_check")]
+    row["value_q_mean_median"] = float(np.median([check["q_mean"] for check in checks])) if checks else None
+    row["value_return_mean_median"] = float(np.median([check["return_mean"] for check in checks])) if checks else None
+    row["value_relative_bias_median"] = float(np.median([check["relative_bias"] for check in checks])) if checks else None
     for key in ("nu_late", "spatial_roughness", "temporal_jitter", "a_rms"):
         values = [np.mean([r[key] for r in trial["episodes"][-LATE_TRAINING_EPISODES:]]) for trial in trained]
         row[f"late_{key}"] = float(np.median(values)) if values else None
@@ -170,11 +175,13 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
         "episode from the uncontrolled steady state; Nu_late over its last 20 %. Medians over the finished seeds, with",
         "min-max. Episodes/hours to 2.0 and 1.9: the ten-episode rolling mean of the training episodes' Nu_late (median",
         "over seeds; - where the median seed never got there). Late training: means over the last 50 training episodes.",
+        "Critic Q, return G: the critic's mean value along the evaluation episode and the discounted returns that followed.",
         "",
     ]
     header = (
         "| run | algo | policy | seeds | episodes | eval Nu_late median [min, max] | eval Nu_avg | rolls | ep. to 2.0 | "
-        "ep. to 1.9 | h to 2.0 | h to 1.9 | wall h | late Nu_late | late a_rms | late (a_j+1-a_j)² | late (a^t-a^t-1)² |"
+        "ep. to 1.9 | h to 2.0 | h to 1.9 | wall h | late Nu_late | late a_rms | late (a_j+1-a_j)² | late (a^t-a^t-1)² | "
+        "critic Q | return G | (Q-G)/G |"
     )
     for grid in sorted({row["grid"] for row in rows}, key=lambda g: -int(g.split("x")[0])):
         lines += [f"## Grid {grid}", "", header, "|" + "---|" * (header.count("|") - 1)]
@@ -202,6 +209,9 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                 _format(row["late_a_rms"]),
                 _format(row["late_spatial_roughness"]),
                 _format(row["late_temporal_jitter"]),
+                _format(row["value_q_mean_median"], 2),
+                _format(row["value_return_mean_median"], 2),
+                _format(row["value_relative_bias_median"], 2),
             ]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
