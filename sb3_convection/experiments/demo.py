@@ -6,9 +6,13 @@
    units per episode) through the training command line (``python -m sb3_convection.train``) with the
    small-grid section of ``zoo_configs/conv_td3.yml`` and the short schedule of :data:`DEMO_OVERRIDES`;
 2. evaluates the trained policy for one episode beside the uncontrolled flow and the PD controller;
-3. writes ``report.md`` and ``report.json`` (Nu in both normalisations, returns, timings) and the figures
-   ``nusselt.png`` (Nu(t) of the three), ``learning_curve.png`` (episode returns during training) and
-   ``temperature.png`` (the controlled flow at the end of the episode), beside the run folder ``logs/``.
+3. evaluates a controller shipped with the package for the small grid (:mod:`sb3_convection.pretrained`,
+   trained by the ``rbc_cpu`` study) for one of its 200-action episodes beside the uncontrolled flow and
+   the PD controller over the same episode, where one is shipped;
+4. writes ``report.md`` and ``report.json`` (Nu in both normalisations, returns, timings) and the figures
+   ``nusselt.png`` (Nu(t) of the three), ``learning_curve.png`` (episode returns during training),
+   ``temperature.png`` (the controlled flow at the end of the episode) and ``pretrained_nusselt.png`` (the
+   shipped controller's episode), beside the run folder ``logs/``.
 """
 
 from __future__ import annotations
@@ -22,10 +26,14 @@ from typing import Any
 import gymnasium as gym
 import torch
 
+from sb3_convection import pretrained
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
+from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments import training
 from sb3_convection.experiments.config import shipped_config
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS
+from sb3_convection.experiments.episodes import late_mean
 from sb3_convection.experiments.plots import plot_learning_curve, plot_temperature_field, plot_time_series, read_monitor
 
 ENV_ID = "sb3_convection/RBCSmall-v0"
@@ -58,6 +66,46 @@ def train_policy(args: argparse.Namespace, env_kwargs: dict[str, Any]) -> Path:
     run = training.main(argv)
     assert run is not None
     return run
+
+
+SMALL_GRID_IDS = ("sb3_convection/RBCSmall-v0", "sb3_convection/RBCMarlSmall-v0")
+
+
+def shipped_controller_episode(output: Path, compile_solver: bool) -> dict[str, Any] | None:
+    """One evaluation episode of the first shipped small-grid controller beside zero and PD, with its figure."""
+    names = [name for name in pretrained.list() if pretrained.card(name)["env"] in SMALL_GRID_IDS]
+    if not names:
+        return None
+    name = names[0]
+    card = pretrained.card(name)
+    env = pretrained.make_env(name, compile=compile_solver)
+    episode = (evaluate_multi_agent if card["env"] in MULTI_AGENT_ENVS else evaluate_controller)(
+        env, pretrained.load(name), 1, 0
+    )
+    env.close()
+    reference = gym.make("sb3_convection/RBCSmall-v0", **{**card["evaluation_env_kwargs"], "compile": compile_solver})
+    n_segments = reference.unwrapped.task.n_segments
+    results = {
+        "uncontrolled": evaluate_controller(reference, ZeroController(n_segments), 1, 0),
+        "PD controller": evaluate_controller(reference, PDController(n_segments), 1, 0),
+        f"{name} ({card['algo']}, {card['policy']})": episode,
+    }
+    times = results["uncontrolled"]["episodes"][0]["time"]
+    figure = plot_time_series(
+        times,
+        {label: result["episodes"][0]["nusselt"] for label, result in results.items()},
+        output / "pretrained_nusselt.png",
+        ylabel="Nu (paper normalisation, conduction 0.5)",
+        title=f"shipped controller {name}: one evaluation episode",
+    )
+    late = {label: late_mean(result["episodes"][0]["nusselt"]) for label, result in results.items()}
+    return {
+        "name": name,
+        "card": card,
+        "mean_nusselt": {k: r["mean_nusselt"] for k, r in results.items()},
+        "nu_late": late,
+        "figure": str(figure),
+    }
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -108,6 +156,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             title=f"ConvTD3, t = {times[-1]:.1f}, Nu = {episode['final_nusselt']:.3f}",
         ),
     ]
+    shipped = None if args.quick else shipped_controller_episode(args.output, compile_solver=True)
+    if shipped is not None:
+        figures.append(Path(shipped["figure"]))
     summary = {
         "env_id": ENV_ID,
         "env_kwargs": env_kwargs,
@@ -123,6 +174,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             }
             for name, result in results.items()
         },
+        "shipped_controller": shipped,
         "figures": [str(figure) for figure in figures],
     }
     (args.output / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -147,6 +199,23 @@ def markdown_report(summary: dict[str, Any]) -> str:
             f"| {name} | {row['mean_nusselt']:.4f} | {row['final_nusselt']:.4f} | {row['mean_nusselt_depth']:.4f} | "
             f"{row['return']:.2f} | {100 * row['change_vs_uncontrolled']:+.1f} % |"
         )
+    shipped = summary.get("shipped_controller")
+    if shipped is not None:
+        card = shipped["card"]
+        lines += [
+            "",
+            f"## A shipped controller: `{shipped['name']}`",
+            "",
+            f"{card['algo']} `{card['policy']}` on {card['env']}, trained by the `{card['study']}` study (run "
+            f"`{card['run']}`, seed {card['seed']}, {card['episodes']} episodes); one 200-action evaluation episode:",
+            "",
+            "| controller | mean Nu (paper) | Nu_late (last 20 %) |",
+            "|---|---|---|",
+            *(
+                f"| {label} | {value:.4f} | {shipped['nu_late'][label]:.4f} |"
+                for label, value in shipped["mean_nusselt"].items()
+            ),
+        ]
     lines += ["", "Figures: " + ", ".join(f"`{Path(path).name}`" for path in summary["figures"])]
     return "\n".join(lines)
 
