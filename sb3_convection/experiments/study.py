@@ -369,6 +369,7 @@ def run_trial(
     )
     _write_json(folder / "evaluation.json", evaluation)
     _write_json(folder / "trial.json", {**record, "status": "finished"})
+    shutil.rmtree(trial_checkpoint(output, trial), ignore_errors=True)  # its replay buffer: gigabytes, now of no use
     return evaluation
 
 
@@ -673,6 +674,9 @@ def run_study(
             ),
         )
     results = tuner.fit()
+    for result in results:  # Ray's copies of the finished trials' checkpoints
+        if result.error is None and result.checkpoint is not None:
+            shutil.rmtree(result.checkpoint.path, ignore_errors=True)
     errors = [result.error for result in results if result.error is not None]
     ray.shutdown()
     if errors:
