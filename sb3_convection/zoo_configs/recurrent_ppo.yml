@@ -1,7 +1,8 @@
 # sb3-contrib's RecurrentPPO on the same task, an on-policy baseline with memory: an MLP on the
-# flattened observation, then an LSTM of the paper's GRU size (64). All values are ours except the
-# discount and the memory size; the initial log std -2.3 (std 0.1) matches the paper's initial
-# exploration noise. Floats in exponent notation need !!float.
+# flattened observation, then an LSTM of the paper's GRU size (64). Learning rate, epochs, GAE lambda, clip
+# range and max_grad_norm are sb3-contrib's RecurrentPPO defaults; rollouts of one episode per environment
+# and the network width are ours; the discount is the paper's, and the initial log std -2.3 (std 0.1)
+# matches the paper's initial exploration noise. Floats in exponent notation need !!float.
 
 sb3_convection/RBC-v0:
   n_timesteps: 70000             # 350 episodes x 200 actions
