@@ -1,7 +1,8 @@
-# Stock SB3 PPO on the same task, an on-policy baseline: an MLP on the flattened observation. All
+# Stock SB3 PPO on the same task, an on-policy baseline: an MLP on the flattened observation. The
 # learning rate, epochs, GAE lambda, clip range and max_grad_norm are SB3's PPO defaults (those of rl-zoo3's
 # continuous-control files); rollouts of one episode per environment and the network width are ours; the
-# discount is the paper's, and the initial log std -2.3 (std 0.1) matches the paper's initial exploration noise. Floats in exponent notation need !!float.
+# discount is the paper's, and the initial log std -2.3 (std 0.1) matches the paper's initial exploration noise.
+# Floats in exponent notation need !!float.
 
 sb3_convection/RBC-v0:
   n_timesteps: 70000             # 350 episodes x 200 actions
