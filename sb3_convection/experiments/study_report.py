@@ -78,7 +78,11 @@ def _median(values: list[float]) -> float | None:
 
 
 def load_study_results(output: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The study's description and, per run, its finished trials (episodes, evaluation, trial file)."""
+    """The study's description and, per run, its trials: episodes, trial file and, once finished, the evaluation.
+
+    A trial in progress (its ``episodes.csv`` written, no ``evaluation.json`` yet) has ``evaluation`` ``None``:
+    its episodes enter the training figures and figures, not the evaluation's.
+    """
     study = json.loads((output / "study.json").read_text())
     runs = []
     for run in study["runs"]:
@@ -92,15 +96,17 @@ def load_study_results(output: Path) -> tuple[dict[str, Any], list[dict[str, Any
         else:
             for seed in run["seeds"]:
                 trial = folder / f"seed_{seed}"
-                if (trial / "evaluation.json").is_file():
-                    trials.append(
-                        {
-                            "seed": seed,
-                            "episodes": read_episodes(trial / "episodes.csv"),
-                            "evaluation": json.loads((trial / "evaluation.json").read_text()),
-                            "trial": json.loads((trial / "trial.json").read_text()),
-                        }
-                    )
+                if not (trial / "episodes.csv").is_file():
+                    continue
+                evaluation = trial / "evaluation.json"
+                trials.append(
+                    {
+                        "seed": seed,
+                        "episodes": read_episodes(trial / "episodes.csv"),
+                        "evaluation": json.loads(evaluation.read_text()) if evaluation.is_file() else None,
+                        "trial": json.loads((trial / "trial.json").read_text()),
+                    }
+                )
         runs.append({"run": run, "trials": trials})
     return study, runs
 
@@ -109,15 +115,18 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     """One row of ``summary.json``.
 
     Keys: ``run``, ``algo`` (``null`` for a controller), ``env``, ``grid``, ``policy`` (the controller's name
-    for a controller), ``seeds`` (finished), ``seeds_planned``, ``episodes``, ``env_steps`` (median),
+    for a controller), ``seeds`` (finished), ``seeds_planned``, ``seeds_in_progress`` (seed: episodes done so
+    far), ``episodes``, ``env_steps`` (median),
     ``eval_nu_late_median/min/max``, ``eval_nu_avg_median``, ``eval_rolls`` (final roll counts, per seed),
     ``episodes_to_2_0_median``, ``episodes_to_1_9_median``, ``hours_to_2_0_median``, ``hours_to_1_9_median``,
-    ``wall_hours_median``, and over the last 50 training episodes (medians over seeds) ``late_nu_late``,
+    ``wall_hours_median``, and over the last 50 training episodes (medians over seeds; the episodes-to and
+    late-training figures include the trials in progress) ``late_nu_late``,
     ``late_spatial_roughness``, ``late_temporal_jitter``, ``late_a_rms``, and the critic's check (medians over
     seeds): ``value_q_mean_median``, ``value_return_mean_median``, ``value_relative_bias_median``.
     """
     task = task_of(run["env"], run["env_kwargs"])
-    evaluations = [trial["evaluation"] for trial in trials]
+    finished = [trial for trial in trials if trial["evaluation"] is not None]
+    evaluations = [trial["evaluation"] for trial in finished]
     late = [value["nu_late"] for value in evaluations]
     row: dict[str, Any] = {
         "run": run["name"],
@@ -125,8 +134,9 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
         "env": run["env"],
         "grid": f"{task.nx}x{task.ny}",
         "policy": run["controller"] or (trials[0]["trial"]["hyperparameters"]["policy"] if trials else None),
-        "seeds": [trial["seed"] for trial in trials if trial["seed"] is not None],
+        "seeds": [trial["seed"] for trial in finished if trial["seed"] is not None],
         "seeds_planned": list(run["seeds"]),
+        "seeds_in_progress": {str(t["seed"]): len(t["episodes"]) for t in trials if t["evaluation"] is None},
         "episodes": run["episodes"] or None,
         "env_steps": _median([value.get("env_steps") for value in evaluations]) if run["algo"] else None,
         "eval_nu_late_median": float(np.median(late)) if late else None,
@@ -152,9 +162,11 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     return row
 
 
-def median_trial(trials: list[dict[str, Any]]) -> dict[str, Any]:
-    """The trial whose evaluation ``nu_late`` is the median (the lower middle one for an even count)."""
-    order = sorted(trials, key=lambda trial: trial["evaluation"]["nu_late"])
+def median_trial(trials: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The finished trial whose evaluation ``nu_late`` is the median (the lower middle one for an even count)."""
+    order = sorted((t for t in trials if t["evaluation"] is not None), key=lambda trial: trial["evaluation"]["nu_late"])
+    if not order:
+        return None
     return order[(len(order) - 1) // 2]
 
 
@@ -173,7 +185,8 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
         "",
         "Nu in the paper's normalisation (half-height; conduction 0.5). Evaluation: each final model's deterministic",
         "episode from the uncontrolled steady state; Nu_late over its last 20 %. Medians over the finished seeds, with",
-        "min-max. Episodes/hours to 2.0 and 1.9: the ten-episode rolling mean of the training episodes' Nu_late (median",
+        "min-max; seeds in progress are listed with the episodes they have done, and count in the training columns only.",
+        "Episodes/hours to 2.0 and 1.9: the ten-episode rolling mean of the training episodes' Nu_late (median",
         "over seeds; - where the median seed never got there). Late training: means over the last 50 training episodes.",
         "Critic Q, return G: the critic's mean value along the evaluation episode and the discounted returns that followed.",
         "",
@@ -191,10 +204,12 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                 f"{_format(row['eval_nu_late_median'])} [{low}, {high}]" if row["eval_nu_late_median"] is not None else "-"
             )
             seeds = f"{len(row['seeds'])}/{len(row['seeds_planned'])}" if row["algo"] else "-"
+            if row["seeds_in_progress"]:
+                seeds += " (" + ", ".join(f"seed {k} at {v}" for k, v in row["seeds_in_progress"].items()) + ")"
             cells = [
                 row["run"],
                 row["algo"] or "controller",
-                row["policy"],
+                _format(row["policy"]),
                 seeds,
                 _format(row["episodes"]),
                 interval,
@@ -301,15 +316,11 @@ def write_report(output: Path) -> dict[str, Any]:
         title = f"{study['study']}, grid {grid}"
         if trained:
             plot_training(trained, controllers, figures / f"training_{grid}.png", title)
-        evaluations = [
-            (
-                entry["run"]["name"],
-                entry["trials"][0]["evaluation"]
-                if entry["run"]["controller"]
-                else median_trial(entry["trials"])["evaluation"],
-            )
-            for entry, _ in in_grid
-        ]
+        evaluations = []
+        for entry, _ in in_grid:
+            shown = entry["trials"][0] if entry["run"]["controller"] else median_trial(entry["trials"])
+            if shown is not None:
+                evaluations.append((entry["run"]["name"], shown["evaluation"]))
         if not evaluations:
             continue
         plot_evaluations(evaluations, figures / f"evaluation_{grid}.png", title + ": evaluation episodes (median seed)")
