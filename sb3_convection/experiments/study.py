@@ -71,7 +71,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_convection.envs import PDController, ZeroController, evaluate_controller
 from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments.checkpoints import checkpoint_folder, load_checkpoint_counters, save_checkpoint
-from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config
+from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config, shipped_config
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
@@ -141,11 +141,25 @@ class TrialSpec:
     def to_dict(self) -> dict[str, Any]:
         return {"run": asdict(self.run), "seed": self.seed}
 
+    def record(self) -> dict[str, Any]:
+        """:meth:`to_dict` with the config named as the study names it where it is a shipped one (no local paths)."""
+        return {"run": run_record(self.run), "seed": self.seed}
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrialSpec:
         run = dict(data["run"])
         run["seeds"] = tuple(run["seeds"])
         return cls(RunSpec(**run), int(data["seed"]))
+
+
+def run_record(run: RunSpec) -> dict[str, Any]:
+    """The run as a dict for the study's files: a shipped config by its name, another by its path."""
+    record = asdict(run)
+    if run.config is not None:
+        shipped = Path(str(shipped_config(""))).resolve()
+        path = Path(run.config).resolve()
+        record["config"] = str(path.relative_to(shipped)) if path.is_relative_to(shipped) else str(path)
+    return record
 
 
 @dataclass(frozen=True)
@@ -339,7 +353,7 @@ def run_trial(
     run, folder = trial.run, trial_folder(output, trial)
     folder.mkdir(parents=True, exist_ok=True)
     hyperparams = run.hyperparameters()
-    record = {**trial.to_dict(), "hyperparameters": hyperparams, "commit": code_commit()}
+    record = {**trial.record(), "hyperparameters": hyperparams, "commit": code_commit()}
     _write_json(folder / "trial.json", {**record, "status": "training"})
     counters = load_checkpoint_counters(resume_from) if resume_from is not None else {}
     assert run.algo is not None
@@ -400,7 +414,7 @@ def evaluate_controller_run(run: RunSpec, output: Path) -> dict[str, Any]:
     folder = Path(output) / "trials" / run.name
     folder.mkdir(parents=True, exist_ok=True)
     _write_json(folder / "evaluation.json", evaluation)
-    _write_json(folder / "trial.json", {"run": asdict(run), "status": "finished"})
+    _write_json(folder / "trial.json", {"run": run_record(run), "status": "finished"})
     return evaluation
 
 
@@ -627,9 +641,7 @@ def run_study(
     from ray import tune
 
     output = Path(output).resolve()
-    output.mkdir(parents=True, exist_ok=True)
-    (output / ".gitignore").write_text("".join(f"{pattern}\n" for pattern in IGNORED_OUTPUTS))
-    _write_json(output / "study.json", {"study": study.name, "file": str(study.path), "runs": [asdict(r) for r in study.runs]})
+    describe_study(study, output)
     selection = study.select(only)
     for run in selection.runs:
         if run.controller is not None and not (output / "trials" / run.name / "evaluation.json").is_file():
@@ -681,6 +693,14 @@ def run_study(
     ray.shutdown()
     if errors:
         raise RuntimeError(f"{len(errors)} trial(s) failed; the first: {errors[0]}")
+
+
+def describe_study(study: Study, output: Path) -> None:
+    """Write ``study.json`` (the study's runs, all of them), which the report reads, and ``.gitignore`` in ``output``."""
+    output.mkdir(parents=True, exist_ok=True)
+    (output / ".gitignore").write_text("".join(f"{pattern}\n" for pattern in IGNORED_OUTPUTS))
+    file = study.path.name if study.path is not None else None
+    _write_json(output / "study.json", {"study": study.name, "file": file, "runs": [run_record(run) for run in study.runs]})
 
 
 def _trial_dirname(trial: Any) -> str:

@@ -1,0 +1,34 @@
+# Single-seed diagnostics of MADDPG CnnPolicy on the small grid (48 x 32, the paper's 200-action episodes):
+# each run changes one thing of the shipped section, to find why the paper's configuration does not keep the
+# Nu it reaches in its first learning episodes. Short budgets; runs stopped early are reported with the
+# episodes they did (benchmarks/results/study/rbc_diagnostics/).
+study: rbc_diagnostics
+checkpoint_every: 10
+evaluation: {episode_length: 200}
+
+x-small-grid: &small_env {episode_length: 200}
+x-decay-40: &decay40 {noise_decay_episodes: 40, learning_starts: 4000, buffer_size: 120000}
+x-decay-100: &decay100 {noise_decay_episodes: 100, learning_starts: 4000, buffer_size: 300000}
+x-no-action-losses: &no_action_losses {zero_mean_coef: 0.0, spatial_smoothness_coef: 0.0, temporal_smoothness_coef: 0.0, energy_coef: 0.0}
+
+runs:
+  # the shipped section, with the noise decaying over 40 episodes
+  - {name: paper-decay40, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env, params: *decay40,
+     seeds: [0], episodes: 60}
+  # gradient clipping off
+  - {name: noclip-decay40, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay40, max_grad_norm: 100.0}, seeds: [0], episodes: 60}
+  # the four auxiliary action losses off
+  - {name: noaux-decay40, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: [*decay40, *no_action_losses]}, seeds: [0], episodes: 60}
+  # faster target networks: a Bellman backup per 50 updates instead of 200
+  - {name: tau0.02, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay100, tau: 0.02}, seeds: [0], episodes: 50}
+  # no previous-action channel in the observation
+  - {name: noprev, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, previous_action_channel: false},
+     params: *decay100, seeds: [0], episodes: 50}
+  # rewards ten times larger (m = 10 in eq. 11): the action losses weigh ten times less against the critic
+  - {name: m10, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
+     params: *decay100, seeds: [0], episodes: 50}
+  - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
+  - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
