@@ -339,3 +339,16 @@ def test_a_shipped_controller_loads_with_its_card_and_evaluates(tmp_path, monkey
     assert result["mean_nusselt"] == pytest.approx(card["evaluation"]["nu_avg"], rel=1e-6)  # deterministic: the same episode
     with pytest.raises(ValueError, match="no pretrained controller"):
         pretrained.card("missing")
+
+
+def test_the_plan_measures_each_runs_cost(tmp_path, capsys):
+    from sb3_convection.experiments.study import plan
+
+    study = Study.load(write_study(tmp_path / "study.yml", [td3_run(episodes=40, seeds=[0, 1])]))
+    (cost,) = plan(study, learning_steps=3)
+    assert cost.run == "td3-mlp" and cost.trials == 2 and cost.warmup_seconds_per_step > 0
+    assert cost.learning_seconds_per_step > 0 and cost.cpu_hours == pytest.approx(2 * cost.trial_hours)
+    # 40 episodes of 4 steps in 4 environments: 40 vector steps, 2 of them warm-up, and a 6-step evaluation
+    expected = 2 * cost.warmup_seconds_per_step + 38 * cost.learning_seconds_per_step + 6 * cost.warmup_seconds_per_step
+    assert cost.trial_hours * 3600 == pytest.approx(expected)
+    assert "total:" in capsys.readouterr().out
