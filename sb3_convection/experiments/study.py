@@ -619,6 +619,7 @@ def run_study(
     study: Study,
     output: str | Path,
     only: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
     address: str | None = None,
     resume: bool = False,
     max_concurrent: int | None = None,
@@ -629,6 +630,7 @@ def run_study(
     :param study: the study.
     :param output: the study's folder.
     :param only: run these runs only (several processes or sittings may share a folder, each with its runs).
+    :param seeds: run these seeds of them only.
     :param address: a Ray cluster to join (``"auto"``, ``"ray://host:port"``); ``None`` starts a local Ray.
     :param resume: continue an interrupted run of this study in ``output`` from its trials' checkpoints.
     :param max_concurrent: trials at once (default: as many as the CPUs allow).
@@ -647,8 +649,9 @@ def run_study(
         if run.controller is not None and not (output / "trials" / run.name / "evaluation.json").is_file():
             print(f"evaluating controller run {run.name}", flush=True)
             evaluate_controller_run(run, output)
-    pending = [trial for trial in selection.trials() if not is_finished(output, trial)]
-    finished = len(selection.trials()) - len(pending)
+    selected = [trial for trial in selection.trials() if seeds is None or trial.seed in seeds]
+    pending = [trial for trial in selected if not is_finished(output, trial)]
+    finished = len(selected) - len(pending)
     print(f"study {study.name}: {len(pending)} trial(s) to run, {finished} finished", flush=True)
     if not pending:
         return
@@ -664,7 +667,8 @@ def run_study(
     )
     storage = output / "ray"
     # one Ray experiment per selection of runs, so that processes running different runs never share one
-    name = study.name if not only else f"{study.name}-{hashlib.sha1(','.join(sorted(only)).encode()).hexdigest()[:8]}"
+    key = ",".join(sorted(only or [])) + "/" + ",".join(map(str, sorted(seeds or [])))
+    name = study.name if not (only or seeds) else f"{study.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     experiment = storage / name
     if resume and tune.Tuner.can_restore(str(experiment)):
         tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, resume_errored=True)
@@ -745,6 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.add_argument("--address", help="join this Ray cluster ('auto', 'ray://host:port') instead of a local Ray")
     run_parser.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoints")
     run_parser.add_argument("--only", nargs="+", metavar="RUN", help="these runs only")
+    run_parser.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="these seeds of the runs only")
     run_parser.add_argument("--max-concurrent", type=int, help="trials at once (default: one per CPU)")
     run_parser.add_argument("--device", default="auto", help="torch device of the trials")
     report_parser = commands.add_parser("report", help="aggregate a study's results into summary.json, summary.md, figures")
@@ -775,4 +780,4 @@ def main(argv: list[str] | None = None) -> None:
     if args.command == "plan":
         plan(study.select(args.only), args.learning_steps)
     else:
-        run_study(study, args.output, args.only, args.address, args.resume, args.max_concurrent, args.device)
+        run_study(study, args.output, args.only, args.seeds, args.address, args.resume, args.max_concurrent, args.device)
