@@ -17,7 +17,8 @@ is false for float32), and nothing here does either.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import torch
@@ -28,6 +29,7 @@ Tensor = torch.Tensor
 
 PAPER_CHANNELS = (32, 64, 128, 128)
 PATCH_CHANNELS = (16, 32)
+CPU_CHUNK_SIZE = 128
 
 
 def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
@@ -53,6 +55,21 @@ def as_channels_last(observations: Tensor) -> Tensor:
     return observations.contiguous(memory_format=torch.channels_last)
 
 
+def in_chunks(network: Callable[[Tensor], Tensor], observations: Tensor) -> Tensor:
+    """``network(observations)``, on CPU :data:`CPU_CHUNK_SIZE` observations at a time.
+
+    A recurrent update encodes a thousand or more observations in one call; on CPU each layer's output is
+    then tens of megabytes, which misses the caches and is mapped afresh from the system at every call.
+    In chunks the activations stay small and are reused from the allocator, and the same convolutions and
+    norms run much faster, forward and backward (``benchmarks/results/td3_update_profile.md``). Every
+    sample's output depends on that sample alone (no batch statistics), so the result is the same. Other
+    devices take the batch in one call.
+    """
+    if observations.device.type != "cpu" or observations.shape[0] <= CPU_CHUNK_SIZE:
+        return network(observations)
+    return torch.cat([network(chunk) for chunk in observations.split(CPU_CHUNK_SIZE)])
+
+
 def flattened_size(module: nn.Module, observation_space: gym.spaces.Box) -> int:
     with torch.no_grad():
         return int(module(torch.zeros(1, *observation_space.shape)).shape[1])
@@ -73,7 +90,7 @@ class ConvEncoder(BaseFeaturesExtractor):
         self.convolutions = channels_last(convolutions)
 
     def forward(self, observations: Tensor) -> Tensor:
-        return self.convolutions(as_channels_last(observations))
+        return in_chunks(lambda chunk: self.convolutions(as_channels_last(chunk)), observations)
 
 
 class FlowCnnExtractor(BaseFeaturesExtractor):
@@ -131,7 +148,7 @@ class LocalPatchExtractor(BaseFeaturesExtractor):
         self.convolutions = channels_last(convolutions)
 
     def forward(self, observations: Tensor) -> Tensor:
-        return self.convolutions(as_channels_last(observations))
+        return in_chunks(lambda chunk: self.convolutions(as_channels_last(chunk)), observations)
 
 
 class GruCore(nn.Module):
@@ -156,15 +173,16 @@ class GruCore(nn.Module):
         """
         inputs = self.projection(features)
         keep = 1.0 - episode_starts.to(inputs.dtype)[..., None]
-        if not bool(episode_starts[1:].any()):
-            # no reset inside the window: one cuDNN/MKL call for the whole sequence
-            outputs, _ = self.gru(inputs, (keep[0] * hidden)[None])
-            return outputs
+        # one fused GRU call (cuDNN, MKL) per span of steps without an episode start in any sequence; the
+        # states are zeroed where a sequence starts one at a span's first step
+        span_starts = (torch.nonzero(episode_starts[1:].any(dim=1)).flatten() + 1).tolist()
+        bounds = [0, *span_starts, inputs.shape[0]]
         outputs = []
-        for step in range(inputs.shape[0]):
-            hidden = self.gru(inputs[step : step + 1], (keep[step] * hidden)[None])[1][0]
-            outputs.append(hidden)
-        return torch.stack(outputs)
+        for begin, end in itertools.pairwise(bounds):
+            span, hidden = self.gru(inputs[begin:end], (keep[begin] * hidden)[None])
+            outputs.append(span)
+            hidden = hidden[0]
+        return torch.cat(outputs)
 
     def step(self, features: Tensor, hidden: Tensor) -> Tensor:
         """One step for a batch of independent states: ``features (N, F)``, ``hidden (N, H)`` to ``(N, H)``."""
@@ -179,4 +197,5 @@ __all__ = [
     "GruCore",
     "LocalPatchExtractor",
     "conv_stack",
+    "in_chunks",
 ]

@@ -33,6 +33,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import obs_as_tensor, polyak_update
 from torch import nn
+from torch.profiler import record_function
 
 from sb3_convection.common.action_losses import ActionPenalties
 from sb3_convection.common.buffers import SequenceReplayBuffer, SequenceSamples
@@ -269,20 +270,22 @@ class ConvTD3(TD3):
     def _train_on_transitions(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
         discounts = data.discounts if data.discounts is not None else self.gamma
-        with torch.no_grad():
+        with torch.no_grad(), record_function("update/targets"):
             next_actions = self._smoothed_target_actions(self.actor_target(data.next_observations))
             next_q = torch.cat(self.critic_target(data.next_observations, next_actions), dim=1).amin(dim=1, keepdim=True)
             target_q = data.rewards + (1 - data.dones) * discounts * next_q
-        critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(data.observations, data.actions))
-        self._optimize(self.critic, critic_loss)
+        with record_function("update/critic"):
+            critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(data.observations, data.actions))
+            self._optimize(self.critic, critic_loss)
         logs = {"critic_loss": float(critic_loss.detach())}
         if update_actor:
-            # one forward for both: the action on the next observation is the temporal-smoothness partner
-            actions, next_policy_actions = self.actor(torch.cat((data.observations, data.next_observations))).chunk(2)
-            loss, actor_logs = self._actor_loss(
-                self.critic.q1_forward(data.observations, actions), actions, next_policy_actions
-            )
-            self._optimize(self.actor, loss)
+            with record_function("update/actor"):
+                # one forward for both: the action on the next observation is the temporal-smoothness partner
+                actions, next_policy_actions = self.actor(torch.cat((data.observations, data.next_observations))).chunk(2)
+                loss, actor_logs = self._actor_loss(
+                    self.critic.q1_forward(data.observations, actions), actions, next_policy_actions
+                )
+                self._optimize(self.actor, loss)
             self._update_targets()
             logs.update(actor_logs)
         return logs
@@ -307,7 +310,7 @@ class ConvTD3(TD3):
     def _train_on_windows(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample_sequences(batch_size, self.sequence_length, env=self._vec_normalize_env)
         observations, starts, burn = data.observations, data.episode_starts, self.burn_in
-        with torch.no_grad():
+        with torch.no_grad(), record_function("update/targets"):
             # the targets run over the window from the stored states, then one step further on each next
             # observation from the state after the step it follows
             actor_features, next_actor_features = self._window_features(self.actor_target, data)
@@ -323,28 +326,35 @@ class ConvTD3(TD3):
             )
             next_q = torch.cat(self.critic_target(next_critic_states, next_actions), dim=1).amin(dim=1, keepdim=True)
             target_q = data.rewards[burn:] + (1 - data.dones[burn:]) * self.gamma * next_q.view_as(data.rewards)[burn:]
+        with record_function("update/critic"):
             critic_start = data.critic_states
             if burn:
-                critic_start = self.critic.encode_sequence(observations[:burn], critic_start, starts[:burn])[-1]
-        critic_states = self.critic.encode_sequence(observations[burn:], critic_start, starts[burn:])
-        critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(critic_states, data.actions[burn:]))
-        self._optimize(self.critic, critic_loss)
+                with torch.no_grad():
+                    critic_start = self.critic.encode_sequence(observations[:burn], critic_start, starts[:burn])[-1]
+            critic_states = self.critic.encode_sequence(observations[burn:], critic_start, starts[burn:])
+            critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(critic_states, data.actions[burn:]))
+            self._optimize(self.critic, critic_loss)
         logs = {"critic_loss": float(critic_loss.detach())}
         if update_actor:
-            with torch.no_grad():
+            with record_function("update/actor"):
                 actor_start, previous = data.actor_states, torch.zeros_like(data.actions[0])
                 if burn:
-                    burn_actions, burn_states = self.actor.forward_sequence(observations[:burn], actor_start, starts[:burn])
+                    with torch.no_grad():
+                        burn_actions, burn_states = self.actor.forward_sequence(
+                            observations[:burn], actor_start, starts[:burn]
+                        )
                     actor_start, previous = burn_states[-1], burn_actions[-1]
-            actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
-            previous_actions = torch.cat((previous[None], actions[:-1]))
-            # a pair is valid unless its step begins an episode (and, without burn-in, the window's first step)
-            mask = 1.0 - starts[burn:]
-            if not burn:
-                mask = torch.cat((torch.zeros_like(mask[:1]), mask[1:]))
-            q_values = self.critic.q1_forward(critic_states.detach(), actions)
-            loss, actor_logs = self._actor_loss(q_values, actions, previous_actions, mask)
-            self._optimize(self.actor, loss)
+                actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
+                previous_actions = torch.cat((previous[None], actions[:-1]))
+                # a pair is valid unless its step begins an episode (and, without burn-in, the window's first step)
+                mask = 1.0 - starts[burn:]
+                if not burn:
+                    mask = torch.cat((torch.zeros_like(mask[:1]), mask[1:]))
+                # the critic's states of the window from before its step: the actor's objective reads the
+                # heads as updated, on the states the critic loss was computed on
+                q_values = self.critic.q1_forward(critic_states.detach(), actions)
+                loss, actor_logs = self._actor_loss(q_values, actions, previous_actions, mask)
+                self._optimize(self.actor, loss)
             self._update_targets()
             logs.update(actor_logs)
         return logs

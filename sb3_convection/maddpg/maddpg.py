@@ -56,6 +56,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
+from torch.profiler import record_function
 
 from sb3_convection.common.buffers import (
     AgentBlockReplayBuffer,
@@ -301,8 +302,9 @@ class MADDPG(ConvTD3):
 
     def _critic_update(self, states: Tensor, actions: Tensor, targets: Tensor) -> float:
         """One critic step on states ``(B, *state)``, joint actions and targets ``(B, N)``."""
-        critic_loss = sum(F.mse_loss(q, targets) for q in self.critic(states, actions))
-        self._optimize(self.critic, critic_loss)
+        with record_function("update/critic"):
+            critic_loss = sum(F.mse_loss(q, targets) for q in self.critic(states, actions))
+            self._optimize(self.critic, critic_loss)
         return float(critic_loss.detach())
 
     def _actor_update(self, states: Tensor, actions: Tensor, previous: Tensor, mask: Tensor | None = None) -> dict[str, float]:
@@ -313,25 +315,27 @@ class MADDPG(ConvTD3):
         :param previous: the actor's joint actions at the neighbouring steps (temporal smoothness).
         :param mask: valid temporal pairs (windows).
         """
-        with torch.no_grad():
+        with torch.no_grad(), record_function("update/critic_features_for_actor"):
             features = self.critic.encode(states)  # after the critic's step, as in TD3; no gradient to the trunk
-        q_values = self.critic.first_head(features, actions.reshape(-1, self.n_agents))
-        loss, logs = self._actor_loss(q_values, actions, previous, mask)
-        self._optimize(self.actor, loss)
+        with record_function("update/actor_loss_backward_step"):
+            q_values = self.critic.first_head(features, actions.reshape(-1, self.n_agents))
+            loss, logs = self._actor_loss(q_values, actions, previous, mask)
+            self._optimize(self.actor, loss)
         self._update_targets()
         return logs
 
     def _train_on_transitions(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample_blocks(batch_size, env=self._vec_normalize_env)
         agents = data.rewards.shape
-        with torch.no_grad():
+        with torch.no_grad(), record_function("update/targets"):
             next_actions = self.actor_target(data.next_observations.flatten(0, 1)).view(agents)
             target_q = self._critic_targets(data, self._smoothed_target_actions(next_actions))
         logs = {"critic_loss": self._critic_update(data.states, data.actions.view(agents), target_q)}
         if update_actor:
             # one forward for both: the action on the next observation is the temporal-smoothness partner
             observations = torch.cat((data.observations, data.next_observations)).flatten(0, 1)
-            actions, next_policy_actions = self.actor(observations).view(2, *agents)
+            with record_function("update/actor_forward"):
+                actions, next_policy_actions = self.actor(observations).view(2, *agents)
             logs.update(self._actor_update(data.states, actions, next_policy_actions))
         return logs
 
@@ -341,7 +345,7 @@ class MADDPG(ConvTD3):
         shape, burn = data.rewards.shape, self.burn_in  # (L, B, N)
         starts = data.episode_starts.flatten(1, 2)  # one sequence per agent of each block: (L, B N)
         actor_states = data.actor_states.flatten(0, 1)
-        with torch.no_grad():
+        with torch.no_grad(), record_function("update/targets"):
             # the target actor runs over the window from the stored states, then one step further on each
             # next observation from the state after the step it follows
             features, next_features = self._window_features(self.actor_target, data)
@@ -354,12 +358,15 @@ class MADDPG(ConvTD3):
         logs = {"critic_loss": self._critic_update(states, stored_actions.flatten(0, 1), target_q.flatten(0, 1))}
         if update_actor:
             observations = data.observations.flatten(1, 2)
-            with torch.no_grad():
+            with record_function("update/actor_forward"):
                 previous = torch.zeros_like(starts[0])
                 if burn:
-                    burn_actions, burn_states = self.actor.forward_sequence(observations[:burn], actor_states, starts[:burn])
+                    with torch.no_grad():
+                        burn_actions, burn_states = self.actor.forward_sequence(
+                            observations[:burn], actor_states, starts[:burn]
+                        )
                     actor_states, previous = burn_states[-1], burn_actions[-1, :, 0]
-            actions, _ = self.actor.forward_sequence(observations[burn:], actor_states, starts[burn:])
+                actions, _ = self.actor.forward_sequence(observations[burn:], actor_states, starts[burn:])
             actions = actions.view(target_q.shape)
             previous_actions = torch.cat((previous.view(1, *shape[1:]), actions[:-1]))
             # a pair is valid unless its step begins an episode (and, without burn-in, the window's first step)
