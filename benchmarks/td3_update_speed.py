@@ -1,7 +1,7 @@
 """Training cost of ConvTD3 and MADDPG: seconds per gradient step, and per environment step of collection.
 
     python benchmarks/td3_update_speed.py [--quick] [--batch-size 64] [--maddpg-batch-size 32] [--n-envs 1 16]
-                                          [--output PATH]
+                                          [--device cpu] [--compare-ref DIR] [--output PATH]
 
 * update: ``ConvTD3.train`` on a replay buffer pre-filled with random transitions of the paper's
   observation shape (4 x 32 x 48, 10 actions), at the paper's batch size (64 transitions; for
@@ -11,21 +11,34 @@
   (10 agents, 4 x 32 x 15 patches, a 4 x 32 x 48 global state), at the paper's batch size (32 blocks, so
   320 actor evaluations; for ``CnnGruPolicy`` 32 windows of 16 steps of whole blocks, 4 of them burn-in),
   policy delay 2; the same statistic;
+* the four update configurations (two algorithms, two policies) live in one worker process each version
+  and take turns: every round times ``--gradient-steps`` steps of each in turn, so a load that drifts
+  during the run reaches all of them alike; the JSON has every round and, per algorithm,
+  ``ratio_recurrent_to_feedforward`` (of the medians);
+* ``--compare-ref DIR``: ``DIR`` holds another version of the package (``git archive <commit>
+  sb3_convection | tar -x -C DIR``, and the commit in ``DIR/REVISION``); its four configurations take
+  their turns in the same rounds in a worker of their own, and the JSON gains its figures and the
+  speed-up of this version over it;
 * collection: ``ConvTD3.learn`` with every step in the warm-up (no updates) on the batched VecEnv of
   ``sb3_convection/RBC-v0`` (compiled solver), seconds per environment step, and the share of it spent in
   the networks (the recurrent policy runs its actor and critic GRUs at every step).
 
-Writes a JSON file and a markdown table beside it, with the thread count.
+Writes a JSON file and a markdown table beside it, with the thread count. ``--device cuda`` times the
+updates and the networks of the collection on a GPU (the simulation stays where the environment puts it).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -42,6 +55,7 @@ from sb3_convection.maddpg import MADDPG
 from results_io import save_results
 
 POLICIES = ("CnnPolicy", "CnnGruPolicy")
+ALGORITHMS = ("ConvTD3", "MADDPG")
 
 
 def parse_args() -> argparse.Namespace:
@@ -53,6 +67,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--n-envs", type=int, nargs="+", default=[1, 16], help="VecEnv sizes for the collection timing")
     parser.add_argument("--collection-steps", type=int, default=4, help="vector steps per collection timing")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu", help="torch device of the networks")
+    parser.add_argument("--compare-ref", type=Path, help="a directory holding another version of sb3_convection")
+    parser.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)  # a worker process (module docstring)
     parser.add_argument("--quick", action="store_true", help="2 gradient steps x 2 rounds, collection at n_envs 1 only")
     parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "td3_update_speed.json")
     return parser.parse_args()
@@ -85,17 +102,12 @@ def fill(model: ConvTD3, transitions: int, rng: np.random.Generator) -> None:
         buffer.add(observation, observation, rng.uniform(-1, 1, (1, 10)), rng.standard_normal(1), np.zeros(1), [{}])
 
 
-def time_updates(policy: str, args: argparse.Namespace) -> dict:
-    model = ConvTD3(policy, OfflineEnv(), batch_size=args.batch_size, buffer_size=2000, learning_starts=16, seed=0)
-    model.set_logger(configure(None, []))
+def conv_td3_model(policy: str, args: argparse.Namespace) -> ConvTD3:
+    model = ConvTD3(
+        policy, OfflineEnv(), batch_size=args.batch_size, buffer_size=2000, learning_starts=16, seed=0, device=args.device
+    )
     fill(model, 1000, np.random.default_rng(0))
-    model.train(gradient_steps=2, batch_size=args.batch_size)  # warm-up
-    rounds = []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
-        model.train(gradient_steps=args.gradient_steps, batch_size=args.batch_size)
-        rounds.append((time.perf_counter() - start) / args.gradient_steps)
-    return {"policy": policy, "seconds_per_gradient_step": statistics.median(rounds), "rounds": rounds}
+    return model
 
 
 def fill_blocks(model: MADDPG, steps: int, rng: np.random.Generator) -> None:
@@ -114,25 +126,123 @@ def fill_blocks(model: MADDPG, steps: int, rng: np.random.Generator) -> None:
         )
 
 
-def time_maddpg_updates(policy: str, args: argparse.Namespace) -> dict:
+def maddpg_model(policy: str, args: argparse.Namespace) -> MADDPG:
     env = make_marl_vec_env(1, compile=False)  # the paper's multi-agent spaces; never stepped
-    batch_size = args.maddpg_batch_size
-    model = MADDPG(policy, env, batch_size=batch_size, buffer_size=2000 * env.num_envs, learning_starts=160, seed=0)
-    model.set_logger(configure(None, []))
+    model = MADDPG(
+        policy,
+        env,
+        batch_size=args.maddpg_batch_size,
+        buffer_size=2000 * env.num_envs,
+        learning_starts=160,
+        seed=0,
+        device=args.device,
+    )
     fill_blocks(model, 1000, np.random.default_rng(0))
-    model.train(gradient_steps=2, batch_size=batch_size)  # warm-up
-    rounds = []
-    for _ in range(args.repeats):
+    return model
+
+
+def serve(args: argparse.Namespace) -> None:
+    """Worker: builds each requested model once (with two warm-up steps), then times rounds on request.
+
+    Requests and replies are JSON lines on stdin and stdout; anything else the libraries print goes to stderr.
+    """
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "w")
+    sys.stdout = sys.stderr
+    models: dict[tuple[str, str], ConvTD3] = {}
+    for line in sys.stdin:
+        request = json.loads(line)
+        key = (request["algorithm"], request["policy"])
+        if key not in models:
+            models[key] = (conv_td3_model if key[0] == "ConvTD3" else maddpg_model)(key[1], args)
+            models[key].set_logger(configure(None, []))
+            models[key].train(gradient_steps=2, batch_size=models[key].batch_size)  # warm-up
+        model = models[key]
+        if model.device.type == "cuda":
+            torch.cuda.synchronize()
         start = time.perf_counter()
-        model.train(gradient_steps=args.gradient_steps, batch_size=batch_size)
-        rounds.append((time.perf_counter() - start) / args.gradient_steps)
-    return {"policy": policy, "seconds_per_gradient_step": statistics.median(rounds), "rounds": rounds}
+        model.train(gradient_steps=args.gradient_steps, batch_size=model.batch_size)
+        if model.device.type == "cuda":
+            torch.cuda.synchronize()
+        replies.write(json.dumps({"seconds_per_gradient_step": (time.perf_counter() - start) / args.gradient_steps}) + "\n")
+        replies.flush()
+
+
+class Worker:
+    """A :func:`serve` process on the package in ``package_dir``."""
+
+    def __init__(self, package_dir: Path, args: argparse.Namespace) -> None:
+        benchmarks = Path(__file__).resolve().parent
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join((str(package_dir.resolve()), str(benchmarks)))}
+        options = ["--threads", str(args.threads), "--device", args.device, "--gradient-steps", str(args.gradient_steps)]
+        options += ["--batch-size", str(args.batch_size), "--maddpg-batch-size", str(args.maddpg_batch_size)]
+        self.process = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), "--serve", *options],
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+
+    def time_round(self, algorithm: str, policy: str) -> float:
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(json.dumps({"algorithm": algorithm, "policy": policy}) + "\n")
+        self.process.stdin.flush()
+        reply = self.process.stdout.readline()
+        if not reply:
+            raise RuntimeError(f"the benchmark worker stopped (exit status {self.process.wait()})")
+        return float(json.loads(reply)["seconds_per_gradient_step"])
+
+    def close(self) -> None:
+        assert self.process.stdin is not None
+        self.process.stdin.close()
+        self.process.wait()
+
+
+def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """Seconds per gradient step of every version, algorithm and policy, the configurations taking turns."""
+    versions = {"current": Path(__file__).resolve().parent.parent}
+    if args.compare_ref is not None:
+        versions["reference"] = args.compare_ref
+    workers = {version: Worker(directory, args) for version, directory in versions.items()}
+    rounds: dict[tuple[str, str, str], list[float]] = {
+        (version, algorithm, policy): [] for version in versions for algorithm in ALGORITHMS for policy in POLICIES
+    }
+    try:
+        for _ in range(args.repeats):
+            for version, algorithm, policy in rounds:
+                rounds[version, algorithm, policy].append(workers[version].time_round(algorithm, policy))
+                print(version, algorithm, policy, f"{rounds[version, algorithm, policy][-1]:.4f} s", flush=True)
+    finally:
+        for worker in workers.values():
+            worker.close()
+    results: dict[str, dict[str, Any]] = {}
+    for version in versions:
+        rows = {
+            algorithm: [
+                {
+                    "policy": policy,
+                    "seconds_per_gradient_step": statistics.median(rounds[version, algorithm, policy]),
+                    "rounds": rounds[version, algorithm, policy],
+                }
+                for policy in POLICIES
+            ]
+            for algorithm in ALGORITHMS
+        }
+        results[version] = {
+            "updates": rows["ConvTD3"],
+            "maddpg_updates": rows["MADDPG"],
+            "ratio_recurrent_to_feedforward": {
+                algorithm: rows[algorithm][1]["seconds_per_gradient_step"] / rows[algorithm][0]["seconds_per_gradient_step"]
+                for algorithm in ALGORITHMS
+            },
+        }
+    return results
 
 
 def time_collection(policy: str, n_envs: int, args: argparse.Namespace) -> dict:
     env = make_convection_vec_env("sb3_convection/RBC-v0", n_envs=n_envs, seed=0)
     steps = args.collection_steps * n_envs
-    model = ConvTD3(policy, env, learning_starts=10**9, buffer_size=max(64, 4 * steps), seed=0)
+    model = ConvTD3(policy, env, learning_starts=10**9, buffer_size=max(64, 4 * steps), seed=0, device=args.device)
     model.learn(3 * n_envs)  # warm-up: compilation, and the recompilation once the solver has a step history
     network_seconds = []
     sample_action = model._sample_action
@@ -155,14 +265,42 @@ def time_collection(policy: str, n_envs: int, args: argparse.Namespace) -> dict:
     }
 
 
+def update_table(rows: list[dict], reference: list[dict] | None) -> list[str]:
+    if reference is None:
+        return [
+            "| policy | s / gradient step |",
+            "|---|---|",
+            *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in rows),
+        ]
+    return [
+        "| policy | s / gradient step | reference version | speed-up |",
+        "|---|---|---|---|",
+        *(
+            f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | {old['seconds_per_gradient_step']:.4f} | "
+            f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x |"
+            for row, old in zip(rows, reference, strict=True)
+        ),
+    ]
+
+
+def ratio_line(results: dict, algorithm: str) -> str:
+    line = f"CnnGruPolicy / CnnPolicy per gradient step: {results['ratio_recurrent_to_feedforward'][algorithm]:.2f}x"
+    if "reference" in results:
+        line += f" (reference version: {results['reference']['ratio_recurrent_to_feedforward'][algorithm]:.2f}x)"
+    return line
+
+
 def markdown(results: dict) -> str:
+    reference = results.get("reference", {})
     lines = [
         f"ConvTD3 training cost, {results['machine']}, {results['threads']} thread(s), torch {results['torch']}, "
-        f"batch size {results['batch_size']}",
+        f"batch size {results['batch_size']}; {results['repeats']} rounds of {results['gradient_steps']} gradient steps, "
+        "the configurations taking turns, medians",
+        *([f"Reference version: {reference['version']}"] if reference else []),
         "",
-        "| policy | s / gradient step |",
-        "|---|---|",
-        *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in results["updates"]),
+        *update_table(results["updates"], reference.get("updates")),
+        "",
+        ratio_line(results, "ConvTD3"),
         "",
         "| policy | n_envs | s / env step of collection | networks' share |",
         "|---|---|---|---|",
@@ -173,9 +311,9 @@ def markdown(results: dict) -> str:
         "",
         f"MADDPG (10 agents, shared actor, centralised critic), batch size {results['maddpg_batch_size']} agent blocks",
         "",
-        "| policy | s / gradient step |",
-        "|---|---|",
-        *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in results["maddpg_updates"]),
+        *update_table(results["maddpg_updates"], reference.get("maddpg_updates")),
+        "",
+        ratio_line(results, "MADDPG"),
     ]
     return "\n".join(lines)
 
@@ -185,27 +323,32 @@ def main() -> None:
     if args.quick:
         args.gradient_steps, args.repeats, args.n_envs, args.collection_steps = 2, 2, [1], 2
     torch.set_num_threads(args.threads)
-    updates = [time_updates(policy, args) for policy in POLICIES]
-    for row in updates:
-        print(json.dumps(row))
+    if args.serve:
+        serve(args)
+        return
+    updates = time_all_updates(args)
     collection = [time_collection(policy, n_envs, args) for policy in POLICIES for n_envs in args.n_envs]
     for row in collection:
         print(json.dumps(row))
-    maddpg_updates = [time_maddpg_updates(policy, args) for policy in POLICIES]
-    for row in maddpg_updates:
-        print(json.dumps(row))
     results = {
-        "machine": f"{platform.machine()} (cpu)",
+        "machine": f"{platform.machine()} ({torch.device(args.device).type})",
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "batch_size": args.batch_size,
         "sequence_length": 16,
         "burn_in": 4,
-        "updates": updates,
+        "gradient_steps": args.gradient_steps,
+        "repeats": args.repeats,
+        "updates": updates["current"]["updates"],
         "collection": collection,
         "maddpg_batch_size": args.maddpg_batch_size,
-        "maddpg_updates": maddpg_updates,
+        "maddpg_updates": updates["current"]["maddpg_updates"],
+        "ratio_recurrent_to_feedforward": updates["current"]["ratio_recurrent_to_feedforward"],
     }
+    if args.compare_ref is not None:
+        version_file = args.compare_ref / "REVISION"
+        version = version_file.read_text().strip() if version_file.exists() else str(args.compare_ref)
+        results["reference"] = {"version": version, **updates["reference"]}
     save_results(args.output, results, markdown(results))
 
 

@@ -23,6 +23,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from sb3_convection.common import torch_layers
 from sb3_convection.common.buffers import AgentBlockSamples, SequenceSamples
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import make_marl_vec_env
@@ -216,8 +217,10 @@ def reference() -> dict[str, dict[str, Any]]:
     return torch.load(REFERENCE)
 
 
+@pytest.mark.parametrize("chunk_size", [torch_layers.CPU_CHUNK_SIZE, 7])
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_one_update_gives_the_recorded_losses_and_gradients(case, reference):
+def test_one_update_gives_the_recorded_losses_and_gradients(case, chunk_size, reference, monkeypatch):
+    monkeypatch.setattr(torch_layers, "CPU_CHUNK_SIZE", chunk_size)  # 7: every encoder pass runs in chunks
     expected, result = reference[case], one_update(case)
     assert result["losses"].keys() == expected["losses"].keys()
     for name, value in expected["losses"].items():

@@ -114,6 +114,20 @@ class FlowCnnExtractor(BaseFeaturesExtractor):
         return self.head(self.encoder(observations))
 
 
+class ContiguousGroupNorm(nn.GroupNorm):
+    """``nn.GroupNorm`` that normalises channels-last CPU inputs in the contiguous layout and returns channels-last.
+
+    PyTorch's CPU kernels of GroupNorm are several times slower, forward and backward, on channels-last
+    inputs of a few channels per group than on contiguous ones; the two copies cost less
+    (``benchmarks/results/td3_update_profile.md``). The values are the same; other devices use the input as it is.
+    """
+
+    def forward(self, input: Tensor) -> Tensor:
+        if input.device.type != "cpu" or not input.is_contiguous(memory_format=torch.channels_last):
+            return super().forward(input)
+        return as_channels_last(super().forward(input.contiguous()))
+
+
 class LocalPatchExtractor(BaseFeaturesExtractor):
     """The paper's multi-agent trunk: ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` per entry of ``channels``, flattened.
 
@@ -138,7 +152,7 @@ class LocalPatchExtractor(BaseFeaturesExtractor):
                 raise ValueError(f"GroupNorm needs groups={groups} to divide the channels, got {out_channels}")
             layers += [
                 nn.Conv2d(in_channels, out_channels, kernel_size=3, padding=1),
-                nn.GroupNorm(groups, out_channels),
+                ContiguousGroupNorm(groups, out_channels),
                 nn.ReLU(),
                 nn.MaxPool2d(2),
             ]
@@ -192,6 +206,7 @@ class GruCore(nn.Module):
 __all__ = [
     "PAPER_CHANNELS",
     "PATCH_CHANNELS",
+    "ContiguousGroupNorm",
     "ConvEncoder",
     "FlowCnnExtractor",
     "GruCore",
