@@ -13,6 +13,7 @@ steps, norms, pooling), in milliseconds per gradient step.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 import torch
@@ -71,6 +72,9 @@ def main() -> None:
         f"# Profile of one gradient step, {torch.get_num_threads()} thread, torch {torch.__version__}, device {args.device}",
         "",
         f"{args.steps} profiled steps per model after 2 warm-up steps, policy delay 2 (half the steps update the actor).",
+        "Load average (1, 5, 15 min) at the start: {:.1f}, {:.1f}, {:.1f} on {} cores.".format(
+            *os.getloadavg(), os.cpu_count()
+        ),
         "",
     ]
     shapes = argparse.Namespace(batch_size=64, maddpg_batch_size=32, device=args.device)  # td3_update_speed's defaults

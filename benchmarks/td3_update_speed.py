@@ -228,11 +228,27 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
             ]
             for algorithm in ALGORITHMS
         }
+        if version == "reference":
+            # paired within each round, where both versions met the same load
+            for algorithm in ALGORITHMS:
+                for row in rows[algorithm]:
+                    policy = row["policy"]
+                    pairs = zip(rounds["reference", algorithm, policy], rounds["current", algorithm, policy], strict=True)
+                    row["speed_up_of_current_median_over_rounds"] = statistics.median(old / new for old, new in pairs)
         results[version] = {
             "updates": rows["ConvTD3"],
             "maddpg_updates": rows["MADDPG"],
             "ratio_recurrent_to_feedforward": {
                 algorithm: rows[algorithm][1]["seconds_per_gradient_step"] / rows[algorithm][0]["seconds_per_gradient_step"]
+                for algorithm in ALGORITHMS
+            },
+            "ratio_recurrent_to_feedforward_median_over_rounds": {
+                algorithm: statistics.median(
+                    recurrent / feedforward
+                    for recurrent, feedforward in zip(
+                        rounds[version, algorithm, "CnnGruPolicy"], rounds[version, algorithm, "CnnPolicy"], strict=True
+                    )
+                )
                 for algorithm in ALGORITHMS
             },
         }
@@ -273,29 +289,38 @@ def update_table(rows: list[dict], reference: list[dict] | None) -> list[str]:
             *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in rows),
         ]
     return [
-        "| policy | s / gradient step | reference version | speed-up |",
-        "|---|---|---|---|",
+        "| policy | s / gradient step | reference version | speed-up (medians) | speed-up (median of the rounds' ratios) |",
+        "|---|---|---|---|---|",
         *(
             f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | {old['seconds_per_gradient_step']:.4f} | "
-            f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x |"
+            f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x | "
+            f"{old['speed_up_of_current_median_over_rounds']:.2f}x |"
             for row, old in zip(rows, reference, strict=True)
         ),
     ]
 
 
 def ratio_line(results: dict, algorithm: str) -> str:
-    line = f"CnnGruPolicy / CnnPolicy per gradient step: {results['ratio_recurrent_to_feedforward'][algorithm]:.2f}x"
+    def ratios(figures: dict) -> str:
+        return (
+            f"{figures['ratio_recurrent_to_feedforward'][algorithm]:.2f}x of the medians, "
+            f"{figures['ratio_recurrent_to_feedforward_median_over_rounds'][algorithm]:.2f}x median of the rounds' ratios"
+        )
+
+    line = f"CnnGruPolicy / CnnPolicy per gradient step: {ratios(results)}"
     if "reference" in results:
-        line += f" (reference version: {results['reference']['ratio_recurrent_to_feedforward'][algorithm]:.2f}x)"
+        line += f" (reference version: {ratios(results['reference'])})"
     return line
 
 
 def markdown(results: dict) -> str:
     reference = results.get("reference", {})
+    load = ", ".join(f"{value:.1f}" for value in results["load_average_at_start"])
     lines = [
         f"ConvTD3 training cost, {results['machine']}, {results['threads']} thread(s), torch {results['torch']}, "
         f"batch size {results['batch_size']}; {results['repeats']} rounds of {results['gradient_steps']} gradient steps, "
-        "the configurations taking turns, medians",
+        "the configurations taking turns, medians; load average (1, 5, 15 min) "
+        f"{load} at the start on {results['cpu_count']} cores",
         *([f"Reference version: {reference['version']}"] if reference else []),
         "",
         *update_table(results["updates"], reference.get("updates")),
@@ -326,6 +351,7 @@ def main() -> None:
     if args.serve:
         serve(args)
         return
+    load_at_start = os.getloadavg()
     updates = time_all_updates(args)
     collection = [time_collection(policy, n_envs, args) for policy in POLICIES for n_envs in args.n_envs]
     for row in collection:
@@ -334,6 +360,9 @@ def main() -> None:
         "machine": f"{platform.machine()} ({torch.device(args.device).type})",
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
+        "cpu_count": os.cpu_count(),
+        "load_average_at_start": load_at_start,
+        "load_average_at_end": os.getloadavg(),
         "batch_size": args.batch_size,
         "sequence_length": 16,
         "burn_in": 4,
@@ -344,6 +373,9 @@ def main() -> None:
         "maddpg_batch_size": args.maddpg_batch_size,
         "maddpg_updates": updates["current"]["maddpg_updates"],
         "ratio_recurrent_to_feedforward": updates["current"]["ratio_recurrent_to_feedforward"],
+        "ratio_recurrent_to_feedforward_median_over_rounds": updates["current"][
+            "ratio_recurrent_to_feedforward_median_over_rounds"
+        ],
     }
     if args.compare_ref is not None:
         version_file = args.compare_ref / "REVISION"

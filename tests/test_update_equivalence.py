@@ -1,6 +1,6 @@
 """One gradient step of every algorithm and policy gives the recorded losses and gradients.
 
-The reference (``tests/data/update_reference.pt``) was written in float64 by the update as it was before
+The reference (``tests/data/update_reference.pt``) was written in float64 by the update of 576b65f, before
 its recurrent path was made cheaper: on a fixed batch and fixed weights (below), the logged losses of one
 step with an actor update and the gradients of every parameter at the critic's and the actor's optimizer
 step. A faster update must give the same to ``1e-6`` relative. Small networks and grids run the same code
