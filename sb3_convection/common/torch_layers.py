@@ -17,6 +17,7 @@ is false for float32), and nothing here does either.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 
 import gymnasium as gym
@@ -28,6 +29,7 @@ Tensor = torch.Tensor
 
 PAPER_CHANNELS = (32, 64, 128, 128)
 PATCH_CHANNELS = (16, 32)
+CPU_CHUNK_SIZE = 128
 
 
 def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
@@ -70,6 +72,21 @@ class ChannelsLastConvolutions(BaseFeaturesExtractor):
         return self
 
 
+def in_chunks(network: Callable[[Tensor], Tensor], observations: Tensor) -> Tensor:
+    """``network(observations)``, on CPU :data:`CPU_CHUNK_SIZE` observations at a time.
+
+    A recurrent update encodes a thousand or more observations in one call; on CPU each layer's output is
+    then tens of megabytes, which misses the caches and is mapped afresh from the system at every call.
+    In chunks the activations stay small and are reused from the allocator, and the same convolutions and
+    norms run much faster, forward and backward (``benchmarks/results/td3_update_profile.md``). Every
+    sample's output depends on that sample alone (no batch statistics), so the result is the same. Other
+    devices take the batch in one call.
+    """
+    if observations.device.type != "cpu" or observations.shape[0] <= CPU_CHUNK_SIZE:
+        return network(observations)
+    return torch.cat([network(chunk) for chunk in observations.split(CPU_CHUNK_SIZE)])
+
+
 def flattened_size(module: nn.Module, observation_space: gym.spaces.Box) -> int:
     with torch.no_grad():
         return int(module(torch.zeros(1, *observation_space.shape)).shape[1])
@@ -90,7 +107,7 @@ class ConvEncoder(ChannelsLastConvolutions):
         self.convolutions = channels_last(convolutions)
 
     def forward(self, observations: Tensor) -> Tensor:
-        return self.convolutions(as_channels_last(observations))
+        return in_chunks(lambda chunk: self.convolutions(as_channels_last(chunk)), observations)
 
 
 class FlowCnnExtractor(BaseFeaturesExtractor):
@@ -112,6 +129,20 @@ class FlowCnnExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: Tensor) -> Tensor:
         return self.head(self.encoder(observations))
+
+
+class ContiguousGroupNorm(nn.GroupNorm):
+    """``nn.GroupNorm`` that normalises channels-last CPU inputs in the contiguous layout and returns channels-last.
+
+    PyTorch's CPU kernels of GroupNorm are several times slower, forward and backward, on channels-last
+    inputs of a few channels per group than on contiguous ones; the two copies cost less
+    (``benchmarks/results/td3_update_profile.md``). The values are the same; other devices use the input as it is.
+    """
+
+    def forward(self, input: Tensor) -> Tensor:
+        if input.device.type != "cpu" or not input.is_contiguous(memory_format=torch.channels_last):
+            return super().forward(input)
+        return as_channels_last(super().forward(input.contiguous()))
 
 
 class LocalPatchExtractor(ChannelsLastConvolutions):
@@ -138,7 +169,7 @@ class LocalPatchExtractor(ChannelsLastConvolutions):
                 raise ValueError(f"GroupNorm needs groups={groups} to divide the channels, got {out_channels}")
             layers += [
                 nn.Conv2d(in_channels, out_channels, kernel_size=3, padding=1),
-                nn.GroupNorm(groups, out_channels),
+                ContiguousGroupNorm(groups, out_channels),
                 nn.ReLU(),
                 nn.MaxPool2d(2),
             ]
@@ -148,7 +179,7 @@ class LocalPatchExtractor(ChannelsLastConvolutions):
         self.convolutions = channels_last(convolutions)
 
     def forward(self, observations: Tensor) -> Tensor:
-        return self.convolutions(as_channels_last(observations))
+        return in_chunks(lambda chunk: self.convolutions(as_channels_last(chunk)), observations)
 
 
 class GruCore(nn.Module):
@@ -173,15 +204,16 @@ class GruCore(nn.Module):
         """
         inputs = self.projection(features)
         keep = 1.0 - episode_starts.to(inputs.dtype)[..., None]
-        if not bool(episode_starts[1:].any()):
-            # no reset inside the window: one cuDNN/MKL call for the whole sequence
-            outputs, _ = self.gru(inputs, (keep[0] * hidden)[None])
-            return outputs
+        # one fused GRU call (cuDNN, MKL) per span of steps without an episode start in any sequence; the
+        # states are zeroed where a sequence starts one at a span's first step
+        span_starts = (torch.nonzero(episode_starts[1:].any(dim=1)).flatten() + 1).tolist()
+        bounds = [0, *span_starts, inputs.shape[0]]
         outputs = []
-        for step in range(inputs.shape[0]):
-            hidden = self.gru(inputs[step : step + 1], (keep[step] * hidden)[None])[1][0]
-            outputs.append(hidden)
-        return torch.stack(outputs)
+        for begin, end in itertools.pairwise(bounds):
+            span, hidden = self.gru(inputs[begin:end], (keep[begin] * hidden)[None])
+            outputs.append(span)
+            hidden = hidden[0]
+        return torch.cat(outputs)
 
     def step(self, features: Tensor, hidden: Tensor) -> Tensor:
         """One step for a batch of independent states: ``features (N, F)``, ``hidden (N, H)`` to ``(N, H)``."""
@@ -191,9 +223,11 @@ class GruCore(nn.Module):
 __all__ = [
     "PAPER_CHANNELS",
     "PATCH_CHANNELS",
+    "ContiguousGroupNorm",
     "ConvEncoder",
     "FlowCnnExtractor",
     "GruCore",
     "LocalPatchExtractor",
     "conv_stack",
+    "in_chunks",
 ]
