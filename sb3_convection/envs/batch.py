@@ -43,8 +43,13 @@ Tensor = torch.Tensor
 
 
 def check_actions(actions: np.ndarray | Tensor, expected_shape: tuple[int, ...]) -> np.ndarray:
-    """The actions as float64, or a ``ValueError`` for a wrong shape or a non-finite value."""
-    array = np.asarray(actions.detach().cpu() if isinstance(actions, Tensor) else actions, dtype=np.float64)
+    """The actions as float64, or a ``ValueError`` for a wrong shape, a complex or a non-finite value."""
+    array = np.asarray(actions.detach().cpu() if isinstance(actions, Tensor) else actions)
+    if np.iscomplexobj(array):  # float64 would drop the imaginary part with only a warning
+        raise ValueError(f"actions must be real, got complex values {array.tolist()}")
+    if not (np.issubdtype(array.dtype, np.number) or array.dtype == np.bool_):
+        raise ValueError(f"actions must be numbers, got an array of {array.dtype}")
+    array = array.astype(np.float64)
     if array.shape != expected_shape:
         raise ValueError(f"actions must have shape {expected_shape}, got {array.shape}")
     if not np.isfinite(array).all():

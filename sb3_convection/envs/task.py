@@ -91,6 +91,7 @@ class ConvectionTask:
     baseline: str | None = None
 
     def __post_init__(self) -> None:
+        self._check_types()
         if self.objective not in ("minimise", "maximise"):
             raise ValueError(f"objective must be 'minimise' or 'maximise', got {self.objective!r}")
         if self.dtype not in ("float32", "float64"):
@@ -100,15 +101,54 @@ class ConvectionTask:
         if self.observation not in ("patch", "recentred"):
             raise ValueError(f"observation must be 'patch' or 'recentred', got {self.observation!r}")
         if self.n_segments < 1 or self.episode_length < 1:
-            raise ValueError("n_segments and episode_length must be positive")
+            raise ValueError(
+                f"n_segments and episode_length must be positive, got n_segments={self.n_segments}, "
+                f"episode_length={self.episode_length}"
+            )
+        if self.nx < 2 or self.ny < 2:
+            raise ValueError(f"nx and ny must be at least 2, got nx={self.nx}, ny={self.ny}")
+        for name in ("ra", "pr", "lx", "ly", "action_scale", "reward_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        if not 0.0 < self.amplitude_cap <= 1.0:
+            raise ValueError(f"amplitude_cap must be in (0, 1], got {self.amplitude_cap}")
+        if not 0.0 <= self.smoothing_fraction < 1.0:
+            raise ValueError(f"smoothing_fraction must be in [0, 1), got {self.smoothing_fraction}")
         if not (math.isfinite(self.action_duration) and self.action_duration > 0):
             raise ValueError(f"action_duration must be positive, got {self.action_duration}")
         factor = self.observation_downsample
         if factor < 1 or self.nx % factor or self.ny % factor:
             raise ValueError(f"observation_downsample={factor} must divide nx={self.nx} and ny={self.ny}")
+        # each segment needs an observation column of its own: its previous action and its agent's patch centre
+        if self.n_segments > self.nx // factor:
+            raise ValueError(
+                f"n_segments={self.n_segments} is more than the {self.nx // factor} observation columns of nx={self.nx} "
+                f"(observation_downsample={factor}): every segment must cover at least one"
+            )
         if not 0.0 <= self.local_weight <= 1.0:
             raise ValueError(f"local_weight must be in [0, 1], got {self.local_weight}")
         _ = self.time_scheme  # raises on an unknown scheme or a bad Courant number
+
+    def _check_types(self) -> None:
+        """A ``ValueError`` naming a field whose value is not of its annotated type (``nx="48"``, ``compile="False"``)."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            kinds = [kind.strip() for kind in str(field.type).split("|")]
+            if "None" in kinds and value is None:
+                continue
+            if "bool" in kinds:
+                valid, expected = isinstance(value, bool), "true or false"
+            elif "int" in kinds:
+                valid, expected = isinstance(value, int) and not isinstance(value, bool), "an integer"
+            elif "float" in kinds:
+                valid = isinstance(value, (int, float)) and not isinstance(value, bool)
+                expected = "a number"
+            else:  # str and the Literal of objective
+                valid, expected = isinstance(value, str), "a string"
+            if not valid:
+                optional = " or None" if "None" in kinds else ""
+                raise ValueError(f"{field.name} must be {expected}{optional}, got {value!r} ({type(value).__name__})")
 
     @classmethod
     def from_kwargs(cls, defaults: dict[str, Any] | None = None, **kwargs: Any) -> ConvectionTask:

@@ -46,6 +46,58 @@ NOISE_TYPES = ("normal", "ornstein-uhlenbeck", "decaying-normal")
 # what strings of Python in a config may use: the names rl-zoo3 offers that mean the same thing here, and
 # this package's extractors for the stock algorithms (rl-zoo3's own trainer, under --zoo, knows only its names)
 EVAL_NAMESPACE = {"nn": nn, "th": torch, "np": np, "FlowCnnExtractor": FlowCnnExtractor, "ConvEncoder": ConvEncoder}
+# the kinds of the trainer's own keys (the constructors' come from their signatures)
+TRAINER_KINDS: dict[str, tuple[str, ...]] = {
+    "n_timesteps": ("integer",),
+    "n_envs": ("integer",),
+    "env_kwargs": ("dict",),
+    "frame_stack": ("integer",),
+    "noise_type": ("string",),
+    "noise_std": ("number",),
+    "noise_std_final": ("number",),
+    "noise_decay_episodes": ("integer",),
+}
+KIND_NAMES = {
+    "integer": "an integer",
+    "number": "a number",
+    "bool": "true or false",
+    "string": "a string",
+    "None": "null",
+    "sequence": "a list",
+    "dict": "a mapping",
+    "callable": "a schedule (lin_<start>)",
+    "class": "a class",
+}
+# ranges of the keys that have one: key -> (test, what it means); checked after the types
+RANGES: dict[str, tuple[Any, str]] = {
+    "n_timesteps": (lambda v: v >= 1, ">= 1"),
+    "n_envs": (lambda v: v >= 1, ">= 1"),
+    "frame_stack": (lambda v: v >= 1, ">= 1"),
+    "buffer_size": (lambda v: v >= 1, ">= 1"),
+    "batch_size": (lambda v: v >= 1, ">= 1"),
+    "learning_starts": (lambda v: v >= 0, ">= 0"),
+    "learning_rate": (lambda v: v > 0, "> 0"),
+    "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "gae_lambda": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "gradient_steps": (lambda v: v >= 1 or v == -1, ">= 1, or -1 (as many as steps collected)"),
+    "train_freq": (lambda v: v >= 1, ">= 1"),
+    "n_steps": (lambda v: v >= 1, ">= 1"),
+    "n_epochs": (lambda v: v >= 1, ">= 1"),
+    "policy_delay": (lambda v: v >= 1, ">= 1"),
+    "target_policy_noise": (lambda v: v >= 0, ">= 0"),
+    "target_noise_clip": (lambda v: v >= 0, ">= 0"),
+    "max_grad_norm": (lambda v: v > 0, "> 0"),
+    "sequence_length": (lambda v: v >= 1, ">= 1"),
+    "burn_in": (lambda v: v >= 0, ">= 0"),
+    "clip_range": (lambda v: v > 0, "> 0"),
+    "noise_std": (lambda v: v >= 0, ">= 0"),
+    "noise_std_final": (lambda v: v >= 0, ">= 0"),
+    "noise_decay_episodes": (lambda v: v >= 1, ">= 1"),
+    **{key: (lambda v: v >= 0, ">= 0") for key in ("zero_mean_coef", "spatial_smoothness_coef", "temporal_smoothness_coef")},
+    "energy_coef": (lambda v: v >= 0, ">= 0"),
+    "vf_coef": (lambda v: v >= 0, ">= 0"),
+}
 
 
 def shipped_config(name: str) -> Path:
@@ -126,7 +178,12 @@ def load_hyperparameters(
 
 
 def validate_hyperparameters(algo: str, hyperparams: dict[str, Any], where: str = "the hyperparameters") -> None:
-    """Raise a ``ValueError`` naming every key ``algo`` cannot take, and on inconsistent noise keys.
+    """Raise a ``ValueError`` naming every key ``algo`` cannot take, a value of the wrong type or range, and
+    inconsistent noise keys.
+
+    Types are those of the constructor's signature (a float that is a whole number passes for an integer, as
+    YAML's ``!!float 1e5`` is written in rl-zoo3's configs) and of :data:`TRAINER_KINDS`; ranges those of
+    :data:`RANGES`.
 
     :param algo: a name in :data:`ALGORITHMS`.
     :param hyperparams: a config section.
@@ -149,10 +206,145 @@ def validate_hyperparameters(algo: str, hyperparams: dict[str, Any], where: str 
     policy = hyperparams["policy"]
     if isinstance(policy, str) and "." not in policy and policy not in cls.policy_aliases:
         raise ValueError(f"unknown policy {policy!r} for {algo} in {where}; aliases: {sorted(cls.policy_aliases)}")
-    frame_stack = hyperparams.get("frame_stack")
-    if frame_stack is not None and not (isinstance(frame_stack, int) and frame_stack >= 1):
-        raise ValueError(f"frame_stack in {where} must be a positive integer, got {frame_stack!r}")
+    constructor_arguments(algo, hyperparams, where)  # converts and checks every value
     _validate_noise(algo, hyperparams, parameters, where)
+
+
+def _split_union(text: str) -> list[str]:
+    """The alternatives of an annotation ``A | B[C, D] | None``, split at the top level only."""
+    parts, depth, current = [], 0, ""
+    for char in text:
+        depth += (char == "[") - (char == "]")
+        if char == "|" and depth == 0:
+            parts.append(current.strip())
+            current = ""
+        else:
+            current += char
+    return [*parts, current.strip()]
+
+
+ANNOTATION_KINDS = {
+    "int": "integer",
+    "float": "number",
+    "bool": "bool",
+    "str": "string",
+    "None": "None",
+    "NoneType": "None",
+    "tuple": "sequence",
+    "list": "sequence",
+    "dict": "dict",
+    "Schedule": "callable",
+    "Callable": "callable",
+    "type": "class",
+}
+
+
+def annotation_kinds(annotation: Any) -> tuple[str, ...] | None:
+    """The kinds of value (:data:`KIND_NAMES`) an annotation admits, or ``None`` when it is not checked here.
+
+    Works on the annotation as text, so that the postponed annotations of ``from __future__ import
+    annotations`` need not be resolved (their names are often imported for type checking only).
+
+    :param annotation: an annotation or its text (``"int | tuple[int, str]"``).
+    """
+    if annotation is inspect.Parameter.empty:
+        return None
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", None) or str(annotation)
+    if text.startswith("Optional["):
+        text = text[len("Optional[") : -1] + " | None"
+    kinds = []
+    for part in _split_union(text.removeprefix("typing.")):
+        head = part.split("[", 1)[0].rsplit(".", 1)[-1]
+        if head not in ANNOTATION_KINDS:
+            return None  # a class of its own (ActionNoise, torch.device, ...): left to the constructor
+        kinds.append(ANNOTATION_KINDS[head])
+    return tuple(kinds)
+
+
+def check_value(key: str, value: Any, kinds: tuple[str, ...], where: str) -> Any:
+    """``value`` if it is of one of ``kinds`` (a whole float becomes an int), else a ``ValueError`` naming all three.
+
+    :param key: the key, for the message.
+    :param value: the value.
+    :param kinds: names of :data:`KIND_NAMES`.
+    :param where: where the value comes from, for the message.
+    """
+    for kind in kinds:
+        if kind == "integer" and isinstance(value, float) and value.is_integer():
+            return int(value)
+        if _is_kind(value, kind):
+            return value
+    expected = " or ".join(KIND_NAMES[kind] for kind in kinds)
+    raise ValueError(f"{key} in {where} must be {expected}, got {value!r} ({type(value).__name__})")
+
+
+def _is_kind(value: Any, kind: str) -> bool:
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return {
+        "integer": isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)),
+        "number": number and bool(np.isfinite(value)),
+        "bool": isinstance(value, (bool, np.bool_)),
+        "string": isinstance(value, str),
+        "None": value is None,
+        "sequence": isinstance(value, (list, tuple)),
+        "dict": isinstance(value, dict),
+        "callable": callable(value) and not isinstance(value, type),
+        "class": isinstance(value, type),
+    }[kind]
+
+
+def _check_range(key: str, value: Any, where: str) -> None:
+    if key not in RANGES or isinstance(value, (str, bool)) or not isinstance(value, (int, float)):
+        return
+    test, meaning = RANGES[key]
+    if not test(value):
+        raise ValueError(f"{key} in {where} must be {meaning}, got {value!r}")
+
+
+def constructor_arguments(algo: str, hyperparams: dict[str, Any], where: str = "the hyperparameters") -> dict[str, Any]:
+    """A config section's values as the constructor and the trainer take them, each checked for type and range.
+
+    Schedules ``lin_<start>`` become functions, strings of Python (:data:`EVALUATED_KEYS`) are evaluated,
+    a dotted ``policy`` is imported, ``train_freq: [n, "episode"]`` becomes a tuple and whole floats of
+    integer keys become ints. The noise keys stay as they are (:func:`action_noise` reads them).
+
+    :param algo: a name in :data:`ALGORITHMS`.
+    :param hyperparams: a config section (left unchanged).
+    :param where: where the section comes from, for the messages.
+    :return: the section, converted.
+    """
+    signature = inspect.signature(algorithm_class(algo).__init__).parameters
+    converted = {}
+    for key, value in hyperparams.items():
+        if key in SCHEDULE_KEYS:
+            value = _schedule(key, value, where)
+        elif key in EVALUATED_KEYS and isinstance(value, str):
+            try:
+                value = eval(value, dict(EVAL_NAMESPACE))  # configs are trusted code, as in rl-zoo3
+            except Exception as error:
+                raise ValueError(f"{key} in {where}: {value!r} cannot be evaluated ({type(error).__name__}: {error})") from None
+        elif key == "train_freq" and isinstance(value, list):
+            value = tuple(value)
+        elif key == "policy" and isinstance(value, str) and "." in value:
+            module, _, name = value.rpartition(".")
+            try:
+                value = getattr(importlib.import_module(module), name)
+            except (ImportError, AttributeError) as error:
+                raise ValueError(f"policy in {where}: {value!r} cannot be imported ({error})") from None
+        kinds = TRAINER_KINDS.get(key) or annotation_kinds(signature[key].annotation if key in signature else None)
+        if kinds is not None:
+            value = check_value(key, value, kinds, where)
+        _check_range(key, value, where)
+        converted[key] = value
+    if isinstance(converted.get("train_freq"), tuple):
+        frequency = converted["train_freq"]
+        if len(frequency) != 2 or not _is_kind(frequency[0], "integer") or frequency[1] not in ("step", "episode"):
+            raise ValueError(f"train_freq in {where} must be an integer or [n, 'step' | 'episode'], got {list(frequency)}")
+        _check_range("train_freq", frequency[0], where)
+    window = converted.get("sequence_length", getattr(signature.get("sequence_length"), "default", None))
+    if "burn_in" in converted and window is not None and converted["burn_in"] >= window:
+        raise ValueError(f"burn_in in {where} must be smaller than sequence_length, got {converted['burn_in']}")
+    return converted
 
 
 def _validate_noise(algo: str, hyperparams: dict[str, Any], parameters: set[str], where: str) -> None:
@@ -197,12 +389,15 @@ def action_noise(hyperparams: dict[str, Any], env: VecEnv) -> ActionNoise | None
     return noise_class(mean=np.zeros(n_actions), sigma=sigma * np.ones(n_actions))
 
 
-def _schedule(key: str, value: Any) -> Any:
+def _schedule(key: str, value: Any, where: str) -> Any:
     if not isinstance(value, str):
         return value
     match = re.fullmatch(r"lin_([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)", value)
     if match is None:
-        raise ValueError(f"{key}: {value!r} is neither a number nor lin_<start> (in YAML write 1e-3 as !!float 1e-3)")
+        raise ValueError(
+            f"{key} in {where}: {value!r} is neither a number nor lin_<start> (in YAML write 1e-3 as !!float 1e-3)"
+        )
+    _check_range(key, float(match.group(1)), where)
     return LinearSchedule(float(match.group(1)), 0.0, 1.0)
 
 
@@ -213,20 +408,9 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
     :param hyperparams: the section (left unchanged).
     :param env: the training VecEnv, for the action noise.
     """
-    kwargs = {key: value for key, value in hyperparams.items() if key not in TRAINER_KEYS}
-    for key in SCHEDULE_KEYS:
-        if key in kwargs:
-            kwargs[key] = _schedule(key, kwargs[key])
-    if isinstance(kwargs.get("train_freq"), list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    for key in EVALUATED_KEYS:
-        if isinstance(kwargs.get(key), str):
-            kwargs[key] = eval(kwargs[key], dict(EVAL_NAMESPACE))  # configs are trusted code, as in rl-zoo3
-    policy = kwargs["policy"]
-    if isinstance(policy, str) and "." in policy:
-        module, _, name = policy.rpartition(".")
-        kwargs["policy"] = getattr(importlib.import_module(module), name)
-    noise = action_noise(hyperparams, env)
+    converted = constructor_arguments(algo, hyperparams)
+    kwargs = {key: value for key, value in converted.items() if key not in TRAINER_KEYS}
+    noise = action_noise(converted, env)
     if noise is not None:
         kwargs["action_noise"] = noise
     return kwargs
