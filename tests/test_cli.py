@@ -165,17 +165,27 @@ def test_bad_hyperparameters_are_rejected_by_name(tmp_path, algo, change, named)
         config.load_hyperparameters(algo, env_id, config_file)
 
 
-def test_the_command_line_rejects_an_unknown_key_before_creating_a_run(tmp_path):
-    with pytest.raises(ValueError, match="learning_rat"):
-        train_small("td3", tmp_path, "-params", "learning_rat:0.1")
+def user_error(capsys, function, *args) -> str:
+    """The one line a command prints for a user's mistake (status 2, no traceback)."""
+    with pytest.raises(SystemExit) as exit_info:
+        function(*args)
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    return lines[0]
+
+
+def test_the_command_line_rejects_an_unknown_key_before_creating_a_run(tmp_path, capsys):
+    assert "learning_rat" in user_error(capsys, train_small, "td3", tmp_path, "-params", "learning_rat:0.1")
     with pytest.raises(ValueError, match="no section 'CartPole-v1'"):
         config.load_hyperparameters("td3", "CartPole-v1", CONFIGS / "td3.yml")
     assert not (tmp_path / "td3").exists()
+    with pytest.raises(ValueError, match="learning_rat"):  # --debug: the exception itself, with its traceback
+        train_small("td3", tmp_path, "-params", "learning_rat:0.1", "--debug")
 
 
-def test_an_unknown_environment_keyword_is_named(tmp_path):
-    with pytest.raises(ValueError, match="n_segmnts"):
-        train_small("td3", tmp_path, "--env-kwargs", "n_segmnts:5")
+def test_an_unknown_environment_keyword_is_named(tmp_path, capsys):
+    assert "n_segmnts" in user_error(capsys, train_small, "td3", tmp_path, "--env-kwargs", "n_segmnts:5")
 
 
 def test_schedules_and_python_strings_are_read_as_in_the_zoo():
@@ -251,7 +261,7 @@ def test_other_gymnasium_environments_train_on_sb3_vec_envs_but_are_not_evaluate
     assert type(env).__name__ == "DummyVecEnv" and env_factory.episode_length(env) == 200
     assert env_factory.episode_length(make_convection_vec_env(SMALL, 2, compile=False)) == 50
     with pytest.raises(ValueError, match="Pendulum-v1 is not a convection environment"):
-        evaluation.main(["--algo", "td3", "--env", "Pendulum-v1"])
+        evaluation.main(["--algo", "td3", "--env", "Pendulum-v1", "--debug"])
 
 
 # the multi-agent runs: 200 timesteps (20 steps of one flow's 10 agent rows), episodes of 10 steps, quiet
@@ -361,6 +371,6 @@ def test_the_maddpg_config_holds_the_papers_hyperparameters():
     assert {key: paper[key] for key in expected} == expected
 
 
-def test_the_zoo_route_refuses_the_multi_agent_vec_env():
-    with pytest.raises(ValueError, match="rl-zoo3 cannot build"):
-        training.main(["--zoo", "--algo", "maddpg", "--env", SMALL_MARL, "-n", "10"])
+def test_the_zoo_route_refuses_the_multi_agent_vec_env(capsys):
+    argv = ["--zoo", "--algo", "maddpg", "--env", SMALL_MARL, "-n", "10"]
+    assert "rl-zoo3 cannot build" in user_error(capsys, training.main, argv)

@@ -9,6 +9,9 @@ moment leaves one complete checkpoint behind:
 - ``training_state.pkl``: the random states of Python, NumPy and torch and of the action space (warm-up
   actions), and a dict of the caller's own counters (episodes done, wall time, ...).
 
+:class:`CheckpointCallback` takes them during training, every so many timesteps and when asked to stop
+(:func:`stop_on_sigint`), at the first moment the model, its buffer and its counters are in step.
+
 Restoring all of it and continuing with ``learn(..., reset_num_timesteps=False)`` repeats the run that was
 not interrupted, as long as the checkpoint was taken at an episode boundary of every environment and the
 environments' resets are deterministic (the convection environments' are, unless ``random_shift``): the
@@ -17,17 +20,23 @@ observation after a checkpoint is then a fresh reset's, which the resumed run co
 
 from __future__ import annotations
 
+import contextlib
 import pickle
 import random
 import shutil
+import signal
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_convection.common.buffers import SequenceReplayBuffer
 
 MODEL_FILE = "model.zip"
 BUFFER_FILE = "replay_buffer.pkl"
@@ -135,7 +144,7 @@ def load_checkpoint(
     if isinstance(model, OffPolicyAlgorithm):
         if not (folder / BUFFER_FILE).is_file():
             raise CheckpointError(f"the checkpoint in {folder} has no {BUFFER_FILE}")
-        model.load_replay_buffer(folder / BUFFER_FILE)
+        _load_buffer(model, folder / BUFFER_FILE, env)
     _restore_random_states(model, saved["random"])
     # SB3 resets the environments in learn() when it has no last observation; the saved one belongs to
     # environments that no longer exist
@@ -143,4 +152,180 @@ def load_checkpoint(
     return model, saved["counters"]
 
 
-__all__ = ["CheckpointError", "checkpoint_folder", "load_checkpoint", "load_checkpoint_counters", "save_checkpoint"]
+def _load_buffer(model: OffPolicyAlgorithm, path: Path, env: VecEnv) -> None:
+    model.load_replay_buffer(path)
+    if model.replay_buffer.n_envs != env.num_envs:
+        raise CheckpointError(
+            f"the replay buffer {path} was collected on {model.replay_buffer.n_envs} VecEnv rows, "
+            f"the environment has {env.num_envs}: train it with the n_envs of its run"
+        )
+    hold_updates_until_filled(model)
+
+
+def load_trained_agent(
+    algorithm: type[BaseAlgorithm], path: str | Path, env: VecEnv, device: str = "auto"
+) -> tuple[BaseAlgorithm, dict[str, Any]]:
+    """A model to continue training (``-i``): a checkpoint folder, or a saved model with its replay buffer if any.
+
+    A model file ``<run>/<name>.zip`` takes the replay buffer ``<run>/replay_buffer.pkl`` beside it (where
+    ``--save-replay-buffer`` and rl-zoo3 write it), or starts with an empty one. Either way no update runs
+    before the buffer holds ``learning_starts`` rows (:func:`hold_updates_until_filled`).
+
+    :param algorithm: the model's class.
+    :param path: a checkpoint folder (:func:`save_checkpoint`) or a ``.zip`` saved by SB3.
+    :param env: the training VecEnv, built as for the run that saved the model.
+    :param device: torch device of the model.
+    :return: the model and the counters of its checkpoint (``{}`` for a model file).
+    """
+    path = Path(path)
+    if path.is_dir() or checkpoint_folder(path) is not None:
+        return load_checkpoint(algorithm, path, env, device)
+    if not path.is_file():
+        raise CheckpointError(f"no trained agent {path} (neither a model file nor a checkpoint folder)")
+    try:
+        model = algorithm.load(path, env=env, device=device)  # SB3 keeps the saved action noise and its schedule
+    except Exception as error:
+        raise CheckpointError(f"{path} cannot be loaded as {algorithm.__name__}: {type(error).__name__}: {error}") from error
+    if isinstance(model, OffPolicyAlgorithm):
+        buffer = path.parent / BUFFER_FILE
+        if buffer.is_file():
+            _load_buffer(model, buffer, env)
+        else:
+            hold_updates_until_filled(model)
+    return model, {}
+
+
+def rows_needed_before_updates(model: OffPolicyAlgorithm) -> int:
+    """Rows the replay buffer must hold before an update: ``learning_starts``, and one window per row of a
+    recurrent buffer."""
+    rows = model.learning_starts
+    if isinstance(model.replay_buffer, SequenceReplayBuffer):
+        rows = max(rows, model.sequence_length * model.replay_buffer.n_envs)
+    return rows
+
+
+def hold_updates_until_filled(model: BaseAlgorithm) -> None:
+    """Move ``learning_starts`` of a loaded off-policy model so that no update runs on a buffer that is too short.
+
+    SB3 updates once ``num_timesteps > learning_starts``; a model loaded past that point with an empty or
+    short buffer would train at once on a few rows (or fail to draw a window). Its ``learning_starts``
+    becomes ``num_timesteps`` plus the rows still missing, so it collects them first, with uniform random
+    actions as at the start of a run (SB3's warm-up). A buffer that holds enough leaves it unchanged.
+
+    :param model: a loaded model (others than off-policy ones are left alone).
+    """
+    if not isinstance(model, OffPolicyAlgorithm):
+        return
+    buffer = model.replay_buffer
+    stored = 0 if buffer is None else buffer.size() * buffer.n_envs
+    missing = rows_needed_before_updates(model) - stored
+    if missing > 0 and model.num_timesteps + missing > model.learning_starts:
+        model.learning_starts = model.num_timesteps + missing
+
+
+class CheckpointCallback(BaseCallback):
+    """A checkpoint (:func:`save_checkpoint`) every ``save_freq`` timesteps, and one last when asked to stop.
+
+    SB3 calls ``on_step`` before it stores the step's transition and trains on it, so a checkpoint that is
+    due is taken at the start of the next rollout, the first moment at which the model, its buffer and its
+    counters are all in step. :meth:`stop` (a SIGINT, :func:`stop_on_sigint`) saves at that moment too and
+    then ends ``learn`` at the next step; an on-policy algorithm, whose partial rollout would be discarded
+    anyway, saves and stops at once.
+
+    :param directory: the checkpoint folder (replaced by each checkpoint).
+    :param save_freq: timesteps (VecEnv rows) between checkpoints; 0 for none but the last.
+    :param counters: the caller's counters to save with each checkpoint (called at each save).
+    :param on_saved: called with the folder and the counters after each save.
+    :param verbose: 1 prints a line per checkpoint.
+    """
+
+    def __init__(
+        self,
+        directory: str | Path,
+        save_freq: int = 0,
+        counters: Callable[[], dict[str, Any]] | None = None,
+        on_saved: Callable[[Path, dict[str, Any]], None] | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.directory, self.save_freq = Path(directory), save_freq
+        self.counters, self.on_saved = counters, on_saved
+        self.stopping = False  # a stop was asked for
+        self.stopped = False  # the last checkpoint is written; learn() ends at the next step
+        self._due = False
+        self._saved_at = 0
+
+    def _on_training_start(self) -> None:
+        self._saved_at = self.num_timesteps
+
+    def stop(self) -> None:
+        """Save at the next consistent moment, then end training."""
+        self.stopping = True
+
+    def is_due(self) -> bool:
+        """Whether a checkpoint is due after this step (override for other schedules)."""
+        return self.save_freq > 0 and self.num_timesteps // self.save_freq > self._saved_at // self.save_freq
+
+    def _on_step(self) -> bool:
+        if self.stopped:
+            return False
+        if self.is_due():
+            self._due = True
+        if self.stopping and not isinstance(self.model, OffPolicyAlgorithm):
+            self._save()
+            self.stopped = True
+            return False
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if self._due or self.stopping:
+            self._save()
+            self._due = False
+            self.stopped = self.stopping
+
+    def _on_training_end(self) -> None:
+        # the last step's transition is stored and trained on by now; no rollout starts after it
+        if self._due and not self.stopped:
+            self._save()
+            self._due = False
+
+    def _save(self) -> None:
+        self._saved_at = self.model.num_timesteps
+        counters = self.counters() if self.counters is not None else {}
+        save_checkpoint(self.model, self.directory, counters)
+        if self.verbose:
+            print(f"checkpoint at {self.model.num_timesteps} timesteps: {self.directory}")
+        if self.on_saved is not None:
+            self.on_saved(self.directory, counters)
+
+
+@contextlib.contextmanager
+def stop_on_sigint(callback: CheckpointCallback) -> Iterator[None]:
+    """Within the block, a first SIGINT (Ctrl-C) asks ``callback`` to save and stop; a second one interrupts at once.
+
+    :param callback: the training's checkpoint callback.
+    """
+
+    def handler(signum: int, frame: Any) -> None:
+        print("\ninterrupted: saving a checkpoint at the next step, then stopping (Ctrl-C again to abort)", flush=True)
+        callback.stop()
+        signal.signal(signal.SIGINT, previous)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+__all__ = [
+    "CheckpointCallback",
+    "CheckpointError",
+    "checkpoint_folder",
+    "hold_updates_until_filled",
+    "load_checkpoint",
+    "load_checkpoint_counters",
+    "load_trained_agent",
+    "save_checkpoint",
+    "stop_on_sigint",
+]

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import importlib
 import importlib.resources
 import importlib.util
 import inspect
+import os
 import re
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import gymnasium as gym
 
 import numpy as np
 import torch
@@ -23,6 +29,7 @@ from torch import nn
 
 from sb3_convection.common.noise import DecayingNormalActionNoise
 from sb3_convection.common.torch_layers import ConvEncoder, FlowCnnExtractor
+from sb3_convection.experiments.checkpoints import CheckpointError
 from sb3_convection.experiments.env_factory import agents_per_flow, episode_length
 
 # name -> "module:class", imported on first use so that an algorithm's dependencies load only when it runs
@@ -98,6 +105,36 @@ RANGES: dict[str, tuple[Any, str]] = {
     "energy_coef": (lambda v: v >= 0, ">= 0"),
     "vf_coef": (lambda v: v >= 0, ">= 0"),
 }
+
+
+# what a user's mistake raises: a command line prints these as one line, a fault (anything else) as a traceback
+USER_ERRORS = (ValueError, TypeError, KeyError, OSError, CheckpointError, gym.error.Error)
+
+
+@contextlib.contextmanager
+def user_errors(debug: bool = False) -> Iterator[None]:
+    """Within the block, a :data:`USER_ERRORS` exception prints ``error: <message>`` and exits with status 2, as
+    argparse does; ``debug`` lets it through with its traceback.
+
+    :param debug: the command line's ``--debug``.
+    """
+    try:
+        yield
+    except USER_ERRORS as error:
+        if debug:
+            raise
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def plain_text(docstring: str) -> str:
+    """A reST docstring as ``--help`` shows it: roles and literals without their markup.
+
+    :param docstring: e.g. a module's ``__doc__``.
+    """
+    text = re.sub(r":[a-z]+:`~?(?:[\w.]+\.)?([^`<]+?)`", r"\1", docstring)
+    return text.replace("``", "")
 
 
 def shipped_config(name: str) -> Path:
@@ -322,7 +359,9 @@ def constructor_arguments(algo: str, hyperparams: dict[str, Any], where: str = "
             try:
                 value = eval(value, dict(EVAL_NAMESPACE))  # configs are trusted code, as in rl-zoo3
             except Exception as error:
-                raise ValueError(f"{key} in {where}: {value!r} cannot be evaluated ({type(error).__name__}: {error})") from None
+                raise ValueError(
+                    f"{key} in {where}: {value!r} cannot be evaluated ({type(error).__name__}: {error})"
+                ) from None
         elif key == "train_freq" and isinstance(value, list):
             value = tuple(value)
         elif key == "policy" and isinstance(value, str) and "." in value:
@@ -414,6 +453,53 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
     if noise is not None:
         kwargs["action_noise"] = noise
     return kwargs
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation: psutil's figure, or the free pages where psutil is missing."""
+    try:
+        import psutil
+    except ImportError:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return int(psutil.virtual_memory().available)
+
+
+def replay_buffer_bytes(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> int:
+    """Bytes of the replay buffer a config section gives ``algo`` on ``env`` (0 for an on-policy algorithm).
+
+    Counts what SB3's ``ReplayBuffer`` stores per transition: the observation and the next one (one copy
+    with ``optimize_memory_usage``), the action, the reward, the done and time-out flags.
+
+    :param algo: a name in :data:`ALGORITHMS`.
+    :param hyperparams: a validated config section.
+    :param env: the training VecEnv.
+    """
+    parameters = inspect.signature(algorithm_class(algo).__init__).parameters
+    if "buffer_size" not in parameters:
+        return 0
+    rows = int(hyperparams.get("buffer_size", parameters["buffer_size"].default))
+    observation = int(np.prod(env.observation_space.shape)) * env.observation_space.dtype.itemsize
+    copies = 1 if hyperparams.get("optimize_memory_usage", False) else 2
+    action = int(np.prod(env.action_space.shape)) * env.action_space.dtype.itemsize
+    return rows * (copies * observation + action + 3 * 4)
+
+
+def check_replay_buffer_memory(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> None:
+    """A ``ValueError`` when the replay buffer would not fit in the memory available, before it is allocated.
+
+    NumPy allocates the buffer lazily, so SB3 would only fail (or swap) hours later, once it fills up.
+
+    :param algo: a name in :data:`ALGORITHMS`.
+    :param hyperparams: a validated config section.
+    :param env: the training VecEnv.
+    """
+    needed, available = replay_buffer_bytes(algo, hyperparams, env), available_memory()
+    if needed > available:
+        rows = hyperparams.get("buffer_size", "the default")
+        raise ValueError(
+            f"the replay buffer of buffer_size={rows} needs {needed / 1e9:.1f} GB, more than the {available / 1e9:.1f} GB "
+            "of memory available: give a smaller buffer_size (-params buffer_size:N)"
+        )
 
 
 def build_model(algo: str, hyperparams: dict[str, Any], env: VecEnv, **kwargs: Any) -> BaseAlgorithm:

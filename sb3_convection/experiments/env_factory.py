@@ -6,10 +6,13 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecMonitor
 
 from sb3_convection.envs import SMALL_GRID, RBCEnv, make_convection_vec_env, make_marl_vec_env
+from sb3_convection.envs.marl import MULTI_AGENT_DEFAULTS
+from sb3_convection.envs.task import ConvectionTask
 
 # command-line names of the multi-agent VecEnv (make_marl_vec_env): id -> task keywords under env_kwargs
 MULTI_AGENT_ENVS: dict[str, dict[str, Any]] = {
@@ -24,6 +27,21 @@ def is_convection_env(env_id: str) -> bool:
         return False
     entry_point = gym.spec(env_id).entry_point
     return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """Raise the ``ValueError`` a convection environment would, before any environment is built.
+
+    Unknown ids raise Gymnasium's ``NameNotFound``; the keywords of other Gymnasium environments are left
+    to them.
+
+    :param env_id: a registered Gymnasium id, or a multi-agent id of :data:`MULTI_AGENT_ENVS`.
+    :param env_kwargs: keyword arguments of the environment.
+    """
+    if env_id in MULTI_AGENT_ENVS:
+        ConvectionTask.from_kwargs({**MULTI_AGENT_DEFAULTS, **MULTI_AGENT_ENVS[env_id]}, **env_kwargs)
+    elif is_convection_env(env_id):
+        ConvectionTask.from_kwargs(gym.spec(env_id).kwargs, **env_kwargs)
 
 
 def make_env(
@@ -45,11 +63,14 @@ def make_env(
     """
     directory = None if monitor_dir is None else str(monitor_dir)  # VecMonitor writes <dir>/monitor.csv
     convection = env_id in MULTI_AGENT_ENVS or is_convection_env(env_id)
-    if env_id in MULTI_AGENT_ENVS:
-        task_kwargs = {**MULTI_AGENT_ENVS[env_id], **env_kwargs}
-        env = VecMonitor(make_marl_vec_env(n_envs, seed=seed, monitor=False, **task_kwargs), filename=directory)
-    elif convection:
-        env = make_convection_vec_env(env_id, n_envs, seed=seed, monitor_filename=directory, **env_kwargs)
+    if convection:
+        if env_id in MULTI_AGENT_ENVS:
+            env = make_marl_vec_env(n_envs, seed=seed, monitor=False, **{**MULTI_AGENT_ENVS[env_id], **env_kwargs})
+            env.spec = EnvSpec(env_id, entry_point=f"{type(env).__module__}:{type(env).__name__}")
+        else:
+            env = make_convection_vec_env(env_id, n_envs, seed=seed, monitor=False, **env_kwargs)
+            env.spec = gym.spec(env_id)
+        env = VecMonitor(env, filename=directory)  # its header names env.spec's id
     else:
         env = make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs, monitor_dir=directory)
     if frame_stack is None:

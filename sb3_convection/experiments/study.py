@@ -70,7 +70,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_convection.envs import PDController, ZeroController, evaluate_controller
 from sb3_convection.envs.controllers import evaluate_multi_agent
-from sb3_convection.experiments.checkpoints import checkpoint_folder, load_checkpoint_counters, save_checkpoint
+from sb3_convection.experiments.checkpoints import CheckpointCallback, checkpoint_folder, load_checkpoint_counters
 from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
@@ -268,11 +268,9 @@ def is_finished(output: Path, trial: TrialSpec) -> bool:
     return (trial_folder(output, trial) / "evaluation.json").is_file()
 
 
-class EpisodeCheckpointCallback(BaseCallback):
-    """Checkpoint every ``every`` episodes, at the start of the next step: transitions stored and updates done.
-
-    SB3 calls ``on_step`` before it stores the step's transition and trains on it; the next rollout's start
-    is the first moment at which the model, its buffer and the (reset) environments are all in step.
+class EpisodeCheckpointCallback(CheckpointCallback):
+    """Checkpoint every ``every`` episodes, at the start of the next step (:class:`CheckpointCallback`), and only
+    where every flow has just ended an episode: a flow in mid-episode could not be restored exactly.
 
     :param metrics: the run's episode counter and clock.
     :param directory: the checkpoint folder.
@@ -287,26 +285,19 @@ class EpisodeCheckpointCallback(BaseCallback):
         every: int,
         on_saved: Callable[[Path, dict[str, Any]], None] | None = None,
     ) -> None:
-        super().__init__()
-        self.metrics, self.directory, self.every, self.on_saved = metrics, directory, every, on_saved
-        self._saved_at = metrics.episodes
-        self._due = False
+        super().__init__(
+            directory, counters=lambda: {"episodes": metrics.episodes, "wall_time": metrics.wall_time}, on_saved=on_saved
+        )
+        self.metrics, self.every = metrics, every
+        self._episodes_saved = metrics.episodes
 
-    def _on_step(self) -> bool:
-        # only where every flow has just ended an episode: a flow in mid-episode could not be restored
-        if np.asarray(self.locals["dones"]).all() and self.metrics.episodes // self.every > self._saved_at // self.every:
-            self._due = True
-        return True
-
-    def _on_rollout_start(self) -> None:
-        if not self._due:
-            return
-        self._due = False
-        self._saved_at = self.metrics.episodes
-        counters = {"episodes": self.metrics.episodes, "wall_time": self.metrics.wall_time}
-        save_checkpoint(self.model, self.directory, counters)
-        if self.on_saved is not None:
-            self.on_saved(self.directory, counters)
+    def is_due(self) -> bool:
+        due = (
+            np.asarray(self.locals["dones"]).all() and self.metrics.episodes // self.every > self._episodes_saved // self.every
+        )
+        if due:
+            self._episodes_saved = self.metrics.episodes
+        return bool(due)
 
 
 def trial_timesteps(run: RunSpec, env: Any) -> int:

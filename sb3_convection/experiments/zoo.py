@@ -6,9 +6,18 @@ import argparse
 import sys
 from pathlib import Path
 
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
-from sb3_convection.experiments.config import NOISE_KEYS, ALGORITHMS, action_noise, algorithm_class
+from sb3_convection.experiments.checkpoints import hold_updates_until_filled
+from sb3_convection.experiments.config import (
+    ALGORITHMS,
+    NOISE_KEYS,
+    action_noise,
+    algorithm_class,
+    resolve_config,
+    shipped_config,
+)
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convection_env, make_env
 
 
@@ -44,6 +53,13 @@ def zoo_experiment_manager() -> type:
             # channels first, as the native route stacks them; SB3 would guess the last axis for a 3-d Box
             return env if self.frame_stack is None else VecFrameStack(env, self.frame_stack, channels_order="first")
 
+        def _load_pretrained_agent(self, hyperparams: dict, env: VecEnv) -> BaseAlgorithm:
+            # the zoo would pass a fresh noise object to load(), restarting the saved schedule
+            hyperparams.pop("action_noise", None)
+            model = super()._load_pretrained_agent(hyperparams, env)
+            hold_updates_until_filled(model)
+            return model
+
         def _preprocess_action_noise(self, hyperparams: dict, saved_hyperparams: dict, env: VecEnv) -> dict:
             # the zoo matches noise types by substring, so it would take "decaying-normal" for "normal"
             if hyperparams.get("noise_type") == "decaying-normal":
@@ -58,11 +74,26 @@ def zoo_experiment_manager() -> type:
 def zoo_train(argv: list[str]) -> None:
     """Run ``rl_zoo3.train`` with ``argv``, this package's algorithms and its batched environments.
 
+    ``-conf`` may name a config shipped with the package and defaults to the algorithm's; torch runs one
+    thread unless ``--num-threads`` says otherwise; ``-i`` keeps the saved exploration-noise schedule and
+    collects ``learning_starts`` rows before its first update when no replay buffer comes with the model.
+
     :param argv: rl-zoo3's own arguments (``--algo conv_td3 --env sb3_convection/RBC-v0 -conf FILE ...``).
     """
     env_parser = argparse.ArgumentParser(add_help=False)
     env_parser.add_argument("--env")
-    env_id = env_parser.parse_known_args(argv)[0].env
+    env_parser.add_argument("--algo")
+    env_parser.add_argument("-conf", "--conf-file")
+    env_parser.add_argument("--num-threads")
+    known = env_parser.parse_known_args(argv)[0]
+    env_id = known.env
+    argv = list(argv)
+    if known.conf_file is not None:  # a path, or the name of a config shipped with the package
+        argv[argv.index(known.conf_file)] = str(resolve_config(known.conf_file))
+    elif known.algo is not None and shipped_config(f"{known.algo}.yml").is_file():
+        argv += ["-conf", str(shipped_config(f"{known.algo}.yml"))]
+    if known.num_threads is None:  # torch's default would take every core for small networks
+        argv += ["--num-threads", "1"]
     if env_id in MULTI_AGENT_ENVS:
         # the zoo looks environments up in the Gymnasium registry and counts n_envs environments, not agent rows
         raise ValueError(
