@@ -105,8 +105,6 @@ class ConvectionTask:
                 f"n_segments and episode_length must be positive, got n_segments={self.n_segments}, "
                 f"episode_length={self.episode_length}"
             )
-        if self.nx < 2 or self.ny < 2:
-            raise ValueError(f"nx and ny must be at least 2, got nx={self.nx}, ny={self.ny}")
         for name in ("ra", "pr", "lx", "ly", "action_scale", "reward_scale"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -128,6 +126,7 @@ class ConvectionTask:
             )
         if not 0.0 <= self.local_weight <= 1.0:
             raise ValueError(f"local_weight must be in [0, 1], got {self.local_weight}")
+        _ = self.physics  # raises on a grid the solver cannot take
         _ = self.time_scheme  # raises on an unknown scheme or a bad Courant number
 
     def _check_types(self) -> None:
