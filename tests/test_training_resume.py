@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 from stable_baselines3 import TD3
 
 from sb3_convection.conv_td3 import ConvTD3
@@ -125,3 +126,23 @@ def test_a_checkpoint_with_a_full_enough_buffer_keeps_learning_starts(tmp_path):
     with pytest.raises(checkpoints.CheckpointError, match="2 VecEnv rows, the environment has 4"):
         checkpoints.load_trained_agent(TD3, tmp_path / "checkpoint", make_convection_vec_env(SMALL, 4, compile=False))
     env.close()
+
+
+def test_the_zoo_route_continues_with_the_saved_noise_schedule_on_one_thread(tmp_path, monkeypatch):
+    pytest.importorskip("rl_zoo3", reason="rl-zoo3 is the optional extra 'zoo'")
+    monkeypatch.setattr(sys, "argv", list(sys.argv))  # the zoo's trainer reads sys.argv
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    # no -conf: the shipped td3.yml; no --num-threads: one
+    argv = ["--zoo", "--algo", "td3", "--env", SMALL, "--seed", "0", "-n", "80", "--env-kwargs", "compile:False"]
+    argv += ["-f", str(tmp_path), "--eval-freq", "-1", "-params", "learning_starts:40", "--verbose", "0"]
+    try:
+        training.main(argv)
+        assert torch.get_num_threads() == 1
+        first = tmp_path / "td3" / f"{ENV_NAME}_1" / f"{ENV_NAME}.zip"
+        training.main([*argv, "-i", str(first)])
+    finally:
+        torch.set_num_threads(threads)
+    model = TD3.load(tmp_path / "td3" / f"{ENV_NAME}_2" / f"{ENV_NAME}.zip", device="cpu")
+    # the step count and the noise schedule go on from the first run's (80 + 80), not from zero
+    assert model.num_timesteps == 160 and model.action_noise.noises[0].samples.value == 160

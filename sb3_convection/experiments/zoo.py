@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 
@@ -60,6 +61,16 @@ def zoo_experiment_manager() -> type:
             hold_updates_until_filled(model)
             return model
 
+        def learn(self, model: BaseAlgorithm) -> None:
+            if not self.continue_training:
+                return super().learn(model)
+            # the zoo's learn() would restart the step count of a continued model (and its schedules with it)
+            model.learn = functools.partial(model.learn, reset_num_timesteps=False)
+            try:
+                super().learn(model)
+            finally:
+                del model.learn  # back to the method, before the zoo saves the model
+
         def _preprocess_action_noise(self, hyperparams: dict, saved_hyperparams: dict, env: VecEnv) -> dict:
             # the zoo matches noise types by substring, so it would take "decaying-normal" for "normal"
             if hyperparams.get("noise_type") == "decaying-normal":
@@ -75,8 +86,9 @@ def zoo_train(argv: list[str]) -> None:
     """Run ``rl_zoo3.train`` with ``argv``, this package's algorithms and its batched environments.
 
     ``-conf`` may name a config shipped with the package and defaults to the algorithm's; torch runs one
-    thread unless ``--num-threads`` says otherwise; ``-i`` keeps the saved exploration-noise schedule and
-    collects ``learning_starts`` rows before its first update when no replay buffer comes with the model.
+    thread unless ``--num-threads`` says otherwise; ``-i`` keeps the model's step count and its saved
+    exploration-noise schedule (``-n`` steps are added, as in rl-zoo3) and collects ``learning_starts`` rows
+    before its first update when no replay buffer comes with the model.
 
     :param argv: rl-zoo3's own arguments (``--algo conv_td3 --env sb3_convection/RBC-v0 -conf FILE ...``).
     """
