@@ -29,7 +29,7 @@ def is_convection_env(env_id: str) -> bool:
     return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
 
 
-def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> ConvectionTask | None:
     """Raise the ``ValueError`` a convection environment would, before any environment is built.
 
     Unknown ids raise Gymnasium's ``NameNotFound``; the keywords of other Gymnasium environments are left
@@ -37,11 +37,13 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
 
     :param env_id: a registered Gymnasium id, or a multi-agent id of :data:`MULTI_AGENT_ENVS`.
     :param env_kwargs: keyword arguments of the environment.
+    :return: the task of a convection environment, ``None`` for another environment.
     """
     if env_id in MULTI_AGENT_ENVS:
-        ConvectionTask.from_kwargs({**MULTI_AGENT_DEFAULTS, **MULTI_AGENT_ENVS[env_id]}, **env_kwargs)
-    elif is_convection_env(env_id):
-        ConvectionTask.from_kwargs(gym.spec(env_id).kwargs, **env_kwargs)
+        return ConvectionTask.from_kwargs({**MULTI_AGENT_DEFAULTS, **MULTI_AGENT_ENVS[env_id]}, **env_kwargs)
+    if is_convection_env(env_id):
+        return ConvectionTask.from_kwargs(gym.spec(env_id).kwargs, **env_kwargs)
+    return None
 
 
 def make_env(

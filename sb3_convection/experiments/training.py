@@ -38,6 +38,11 @@ per agent. Timesteps, ``learning_starts``, ``buffer_size``, ``--eval-freq`` and 
 as SB3 counts environments; ``noise_decay_episodes``, ``--eval-episodes`` and an off-policy algorithm's
 ``--log-interval`` count episodes of a flow.
 
+``-optimize`` searches hyperparameters with Optuna instead (``--n-trials``, ``--storage``, ``--study-name``,
+``--sampler``, ``--pruner``, ``--n-evaluations``; :mod:`sb3_convection.experiments.optimize`): each trial
+trains ``n_timesteps`` with the sampled values over the config's and is pruned on its evaluation Nusselt
+number; processes given one ``--storage`` URL share one study.
+
 ``--zoo`` as the first argument hands the remaining arguments to rl-zoo3's own trainer instead, with this
 package's algorithms and batched single-agent environments registered and one torch thread unless
 ``--num-threads`` says otherwise; rl-zoo3 cannot build the multi-agent VecEnv.
@@ -214,14 +219,40 @@ def prepare_run(args: argparse.Namespace, command: str) -> tuple[Path, VecEnv, B
     return save_path, env, model, hyperparams
 
 
-def train(args: argparse.Namespace, command: str = "") -> Path:
-    """Train as the command line says; return the run folder.
+def search_hyperparameters(args: argparse.Namespace) -> None:
+    """``-optimize``: the Optuna search of :mod:`sb3_convection.experiments.optimize` over the run's config.
+
+    :param args: the parsed command line (:func:`build_parser`).
+    """
+    from sb3_convection.experiments.optimize import optimize  # Optuna is the optional extra 'zoo'
+
+    if args.num_threads > 0:
+        torch.set_num_threads(args.num_threads)
+    if args.seed is None:
+        args.seed = int(np.random.randint(2**31 - 1))
+    hyperparams = load_hyperparameters(
+        args.algo, args.env, resolve_config(args.conf_file or f"{args.algo}.yml"), args.hyperparams
+    )
+    env_kwargs = {**hyperparams.get("env_kwargs", {}), **(args.env_kwargs or {})}
+    hyperparams["env_kwargs"] = env_kwargs
+    if args.n_timesteps > 0:
+        hyperparams["n_timesteps"] = args.n_timesteps
+    hyperparams["n_timesteps"] = int(hyperparams["n_timesteps"])
+    optimize(args, hyperparams)
+
+
+def train(args: argparse.Namespace, command: str = "") -> Path | None:
+    """Train as the command line says; return the run folder (``None`` for ``-optimize``, which makes none).
 
     A first SIGINT saves a checkpoint and the model and raises ``SystemExit(130)``.
 
     :param args: the parsed command line (:func:`build_parser`).
     :param command: the command, recorded in the run folder.
     """
+    if args.optimize_hyperparameters:
+        with user_errors(args.debug):
+            search_hyperparameters(args)
+        return None
     with user_errors(getattr(args, "debug", False)):
         save_path, env, model, hyperparams = prepare_run(args, command)
     env_name = env_folder_name(args.env)
@@ -358,6 +389,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-threads", type=int, default=1, help="torch threads (<= 0: torch's default; default: 1)")
     parser.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 SB3's logs, 2 debug (default: %(default)s)")
     parser.add_argument("--debug", action="store_true", help="show the traceback of a user's mistake too")
+    search = parser.add_argument_group("hyperparameter search (Optuna; sb3_convection.experiments.optimize)")
+    search.add_argument(
+        "-optimize", "--optimize-hyperparameters", action="store_true", help="search instead of training one run"
+    )
+    search.add_argument("--n-trials", type=int, default=10, help="trials this process runs (default: %(default)s)")
+    search.add_argument("--sampler", choices=("tpe", "random"), default="tpe", help="Optuna sampler (default: %(default)s)")
+    search.add_argument("--pruner", choices=("median", "none"), default="median", help="Optuna pruner (default: %(default)s)")
+    search.add_argument(
+        "--n-startup-trials", type=int, default=10, help="trials before the sampler and pruner act (default: %(default)s)"
+    )
+    search.add_argument(
+        "--n-evaluations", type=int, default=2, help="evaluations of the Nusselt number per trial (default: %(default)s)"
+    )
+    search.add_argument(
+        "--storage", help="Optuna storage URL shared by processes: sqlite:///study.db, postgresql://... (default: memory)"
+    )
+    search.add_argument("--study-name", help="the study in the storage (default: a new name)")
     return parser
 
 

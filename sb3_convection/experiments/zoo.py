@@ -23,16 +23,24 @@ from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convecti
 
 
 def register_zoo_algorithms() -> None:
-    """Add the algorithms of :data:`ALGORITHMS` that rl-zoo3 lacks to ``rl_zoo3.utils.ALGOS``.
+    """Add the algorithms of :data:`ALGORITHMS` that rl-zoo3 lacks to ``rl_zoo3.utils.ALGOS``, and their
+    hyperparameter samplers (:mod:`~sb3_convection.experiments.hyperparams_opt`) to rl-zoo3's tables.
 
     rl-zoo3 freezes ``--algo``'s choices when its parser is built, so this must run before
     ``rl_zoo3.train.train()`` is called in the same process.
     """
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
     from rl_zoo3.utils import ALGOS
+
+    from sb3_convection.experiments import hyperparams_opt
 
     for name in ALGORITHMS:
         if name not in ALGOS:
             ALGOS[name] = algorithm_class(name)
+    # rl-zoo3's -optimize looks the samplers up by the algorithm's name
+    for name, sampler in hyperparams_opt.HYPERPARAMS_SAMPLER.items():
+        HYPERPARAMS_SAMPLER.setdefault(name, sampler)
+        HYPERPARAMS_CONVERTER.setdefault(name, hyperparams_opt.HYPERPARAMS_CONVERTER[name])
 
 
 def zoo_experiment_manager() -> type:
