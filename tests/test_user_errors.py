@@ -1,6 +1,7 @@
 """A user's first day: readable errors for mistakes, checked values, the run folder, help, imports and files."""
 
 import json
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -181,3 +182,11 @@ def test_the_algorithms_import_from_the_package_and_the_license_ships():
     assert sb3_convection.conv_td3.CnnGruPolicy is ConvTD3.policy_aliases["CnnGruPolicy"]
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
     assert "license_files = LICENSE" in (ROOT / "setup.cfg").read_text()
+
+
+def test_the_memory_available_is_psutils_figure_or_linuxs_without_it(monkeypatch):
+    psutil = pytest.importorskip("psutil", reason="psutil is installed with the package")
+    with_psutil = config.available_memory()
+    assert with_psutil == pytest.approx(psutil.virtual_memory().available, rel=0.1)
+    monkeypatch.setitem(sys.modules, "psutil", None)  # as where psutil is missing
+    assert config.available_memory() == pytest.approx(with_psutil, rel=0.1)  # /proc/meminfo's MemAvailable

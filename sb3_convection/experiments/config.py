@@ -456,10 +456,17 @@ def model_kwargs(algo: str, hyperparams: dict[str, Any], env: VecEnv) -> dict[st
 
 
 def available_memory() -> int:
-    """Bytes of memory available to a new allocation: psutil's figure, or the free pages where psutil is missing."""
+    """Bytes of memory available to a new allocation: psutil's figure (free memory and reclaimable cache).
+
+    Where psutil is missing, Linux's ``MemAvailable`` (the same figure), else the free pages alone.
+    """
     try:
         import psutil
     except ImportError:
+        meminfo = Path("/proc/meminfo")
+        match = re.search(r"^MemAvailable:\s+(\d+) kB", meminfo.read_text(), re.MULTILINE) if meminfo.is_file() else None
+        if match is not None:
+            return int(match.group(1)) * 1024
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     return int(psutil.virtual_memory().available)
 
