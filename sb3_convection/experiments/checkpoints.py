@@ -236,6 +236,8 @@ class CheckpointCallback(BaseCallback):
     :param save_freq: timesteps (VecEnv rows) between checkpoints; 0 for none but the last.
     :param counters: the caller's counters to save with each checkpoint (called at each save).
     :param on_saved: called with the folder and the counters after each save.
+    :param save_at_end: take a checkpoint that falls due on the last step at the end of training (no rollout
+        starts after it).
     :param verbose: 1 prints a line per checkpoint.
     """
 
@@ -245,11 +247,12 @@ class CheckpointCallback(BaseCallback):
         save_freq: int = 0,
         counters: Callable[[], dict[str, Any]] | None = None,
         on_saved: Callable[[Path, dict[str, Any]], None] | None = None,
+        save_at_end: bool = True,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         self.directory, self.save_freq = Path(directory), save_freq
-        self.counters, self.on_saved = counters, on_saved
+        self.counters, self.on_saved, self.save_at_end = counters, on_saved, save_at_end
         self.stopping = False  # a stop was asked for
         self.stopped = False  # the last checkpoint is written; learn() ends at the next step
         self._due = False
@@ -285,7 +288,7 @@ class CheckpointCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         # the last step's transition is stored and trained on by now; no rollout starts after it
-        if self._due and not self.stopped:
+        if self._due and self.save_at_end and not self.stopped:
             self._save()
             self._due = False
 

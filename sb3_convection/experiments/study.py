@@ -285,9 +285,8 @@ class EpisodeCheckpointCallback(CheckpointCallback):
         every: int,
         on_saved: Callable[[Path, dict[str, Any]], None] | None = None,
     ) -> None:
-        super().__init__(
-            directory, counters=lambda: {"episodes": metrics.episodes, "wall_time": metrics.wall_time}, on_saved=on_saved
-        )
+        counters = lambda: {"episodes": metrics.episodes, "wall_time": metrics.wall_time}  # noqa: E731
+        super().__init__(directory, counters=counters, on_saved=on_saved, save_at_end=False)
         self.metrics, self.every = metrics, every
         self._episodes_saved = metrics.episodes
 
