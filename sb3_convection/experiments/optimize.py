@@ -104,7 +104,8 @@ def make_study(args: argparse.Namespace, direction: str) -> optuna.Study:
         "median": lambda: optuna.pruners.MedianPruner(n_startup_trials=args.n_startup_trials, n_warmup_steps=1),
         "none": optuna.pruners.NopPruner,
     }
-    for attempt in range(STORAGE_ATTEMPTS):
+    attempt = 0
+    while True:
         try:
             return optuna.create_study(
                 storage=args.storage,
@@ -116,10 +117,10 @@ def make_study(args: argparse.Namespace, direction: str) -> optuna.Study:
             )
         except Exception as error:
             # processes that open a new database together race to create its tables: the loser retries
-            if not type(error).__module__.startswith("sqlalchemy") or attempt == STORAGE_ATTEMPTS - 1:
+            attempt += 1
+            if not type(error).__module__.startswith("sqlalchemy") or attempt == STORAGE_ATTEMPTS:
                 raise
-            time.sleep(0.5 * (attempt + 1))
-    raise AssertionError("unreachable")
+            time.sleep(0.5 * attempt)
 
 
 def optimize(args: argparse.Namespace, hyperparams: dict[str, Any]) -> optuna.Study:

@@ -158,14 +158,11 @@ def _run_folder(args: argparse.Namespace) -> Path:
     return log_path / f"{env_folder_name(args.env)}_{latest_run_id(log_path, args.env) + 1}"
 
 
-def prepare_run(args: argparse.Namespace, command: str) -> tuple[Path, VecEnv, BaseAlgorithm, dict[str, Any]]:
-    """Everything up to training: the config checked, the environment and the model built, then the run folder.
-
-    A failure leaves no run folder behind.
+def run_hyperparameters(args: argparse.Namespace) -> dict[str, Any]:
+    """The config section of the command line, validated, with its overrides: ``-params``, ``--env-kwargs`` and
+    ``-n``; sets torch's threads and draws the seed if none is given.
 
     :param args: the parsed command line (:func:`build_parser`).
-    :param command: the command, recorded in the run folder.
-    :return: the run folder, the training VecEnv, the model and the hyperparameters.
     """
     if args.num_threads > 0:
         torch.set_num_threads(args.num_threads)
@@ -176,10 +173,23 @@ def prepare_run(args: argparse.Namespace, command: str) -> tuple[Path, VecEnv, B
     env_kwargs = {**hyperparams.get("env_kwargs", {}), **(args.env_kwargs or {})}
     if env_kwargs:
         hyperparams["env_kwargs"] = env_kwargs
-    check_env_kwargs(args.env, env_kwargs)
     if args.n_timesteps > 0:
         hyperparams["n_timesteps"] = args.n_timesteps
     hyperparams["n_timesteps"] = int(hyperparams["n_timesteps"])
+    return hyperparams
+
+
+def prepare_run(args: argparse.Namespace, command: str) -> tuple[Path, VecEnv, BaseAlgorithm, dict[str, Any]]:
+    """Everything up to training: the config checked, the environment and the model built, then the run folder.
+
+    A failure leaves no run folder behind.
+
+    :param args: the parsed command line (:func:`build_parser`).
+    :param command: the command, recorded in the run folder.
+    :return: the run folder, the training VecEnv, the model and the hyperparameters.
+    """
+    hyperparams = run_hyperparameters(args)
+    check_env_kwargs(args.env, hyperparams.get("env_kwargs", {}))
     for option in ("save_freq", "eval_freq"):
         if getattr(args, option) == 0:
             raise ValueError(f"--{option.replace('_', '-')} 0: give a positive number of timesteps, or -1 for never")
@@ -226,19 +236,7 @@ def search_hyperparameters(args: argparse.Namespace) -> None:
     """
     from sb3_convection.experiments.optimize import optimize  # Optuna is the optional extra 'zoo'
 
-    if args.num_threads > 0:
-        torch.set_num_threads(args.num_threads)
-    if args.seed is None:
-        args.seed = int(np.random.randint(2**31 - 1))
-    hyperparams = load_hyperparameters(
-        args.algo, args.env, resolve_config(args.conf_file or f"{args.algo}.yml"), args.hyperparams
-    )
-    env_kwargs = {**hyperparams.get("env_kwargs", {}), **(args.env_kwargs or {})}
-    hyperparams["env_kwargs"] = env_kwargs
-    if args.n_timesteps > 0:
-        hyperparams["n_timesteps"] = args.n_timesteps
-    hyperparams["n_timesteps"] = int(hyperparams["n_timesteps"])
-    optimize(args, hyperparams)
+    optimize(args, run_hyperparameters(args))
 
 
 def train(args: argparse.Namespace, command: str = "") -> Path | None:
