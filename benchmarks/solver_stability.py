@@ -1,27 +1,35 @@
-"""Robustness and accuracy of the fast default solver at several target Courant numbers.
+"""Stability of the default solver on every grid and regime, and its cost against the limit it replaced.
 
-    python benchmarks/solver_stability.py [--cfl 1.0 1.1 1.2 1.25 1.3] [--cfl-limit C] [--episode-time 300] [--output PATH]
+    python benchmarks/solver_stability.py [--quick] [--threads 1] [--output PATH]
 
-For each target CFL (with the solver's drift re-planning) one compiled float32 batch of 32 environments
-runs an episode from the shipped baseline under the actuation scenarios below, one action every 1.5
-time units, with the environments' actuation (``WallActuation(nx, 10)``: clip, zero mean, cap 0.75) on
-top of ``T_H = 2``:
+Regimes: Ra = 1e4, 3e4 and 1e5 (on the half-height) at Pr = 0.71 and 7; grids 48x32, 96x64, 192x128 and
+384x256. Per regime and grid one compiled float32 batch (default scheme ``ab2cn``) of three environments runs:
+environment 0 uncontrolled, environments 1 and 2 under random actions at the amplitude cap (uniform
+``[-1, 1]`` per segment, ``WallActuation(nx, 10)``: zero mean, cap 0.75, a fresh draw every 1.5 time units).
+Horizons (time units), sized for about half an hour on one thread: 48x32 and 96x64 200 from a perturbed
+4-roll conduction state; 192x128 300 at Ra = 1e4, Pr = 0.71 from the same start (the case that went
+unstable at the former default) and 50 for the others from the 96x64 run's uncontrolled end state,
+interpolated; 384x256 10 from the 192x128 end state, interpolated (a short check: the transient of the
+interpolation, not a steady state).
 
-* ``random``: uniform ``[-1, 1]`` actions, a fresh draw per environment and action (at the cap);
-* fixed patterns held for the whole episode: ``alternating`` (``+-0.75`` segments), ``single_hot`` (one
-  hot segment), ``sinusoid`` (``k = 1`` across the segments), each at two positions;
-* ``switching``: the same patterns, replaced by their negative at every action.
+Recorded per environment, every step (through the solver's own flow measures) or every action:
 
-Recorded per scenario: divergences (``SimulationDiverged``; a diverged environment is restarted from the
-baseline without actuation and left out of the figures), the largest Courant number ``dt (max|u|/dx +
-max|v|/dy)`` of any step taken, the largest ``|u|`` and ``|v|``, and steps per time unit. Per CFL also the
-accuracy figure of ``benchmarks/solver_speed.py`` (max relative Nu(t) deviation from ``dt = 0.002``; limit
-1e-3), and the wall time per episode per environment (past the compilation; it depends on the machine's
-load). Writes a JSON file and a markdown table next to it.
+* divergences (``SimulationDiverged``, with the cause; the environment is then left out of the figures);
+* grid-scale content of the temperature: the share of the x-fluctuation energy in ``k_x dx >= 0.8 pi``, its
+  largest value after the first 15 time units, and the largest growth of that energy over 15 time units
+  (10 actions) among the windows ending in the second half of the run (the first half holds the
+  transient from a smooth start, whose grid-scale content begins at round-off; a run shorter than two
+  windows compares its last action with its first). An unstable grid-scale mode grows by orders of
+  magnitude; a clean run stays near 1 uncontrolled and within the changes of the actuation otherwise;
+* the wall-Nu mismatch ``|Nu_bottom - Nu_top| / Nu``: at the end (uncontrolled: the steady state where
+  the flow is steady), and of the time means over the second half of the run;
+* the scalar bounds: the overshoot of T beyond its maximum-principle bounds (initial field and wall values)
+  per step, as a fraction of their span: what the guard's tolerance must allow;
+* steps per time unit.
 
-A step beyond the scheme's ``cfl_limit`` counts as divergence. With ``--cfl-limit`` raised, targets past the
-stable range run on, and the onset of the numerical instability shows as maxima of ``|u|`` and ``|v|`` above
-those of the stable targets (the physical flow is the same at every stable target).
+Cost: at Ra = 1e4 on 96x64, compiled, B = 1 and 8, the default against the former limit (the smaller of
+the Courant step at 1.25 and the x-Fourier step at 0.2, kept while within 10 %), configurations taking
+turns sample by sample (15 time units of random actions each), medians.
 """
 
 from __future__ import annotations
@@ -29,233 +37,332 @@ from __future__ import annotations
 import argparse
 import math
 import platform
+import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from sb3_convection.envs.actuation import WallActuation
+from sb3_convection.physics import (
+    BoussinesqSolver,
+    FlowState,
+    RBCConfig,
+    SimulationDiverged,
+    nusselt,
+    nusselt_bottom,
+    nusselt_top,
+)
 from sb3_convection.physics.baseline import load_baseline
-from sb3_convection.physics.config import RBCConfig, SchemeConfig
-from sb3_convection.physics.solver import REMAINING_TOLERANCE, BoussinesqSolver
-from sb3_convection.physics.state import SimulationDiverged
+from sb3_convection.physics.initial_conditions import perturbed_conduction_state
+from sb3_convection.physics.solver import CFL_DRIFT, REMAINING_TOLERANCE
 from results_io import save_results
-from solver_speed import PAPER_DT, actuation_profiles, nusselt_history
 
 ACTION_TIME = 1.5
 N_SEGMENTS = 10
-N_RANDOM = 20  # the other 12 environments of a batch of 32 run the fixed and switching patterns
-ACCURACY_ACTIONS = 12  # as in solver_speed.py
+N_ENVS = 3  # one uncontrolled, two actuated
+GRID_SCALE = 0.8  # k_x dx from which a mode counts as grid-scale (in units of pi)
+WINDOW = 10  # actions over which the grid-scale growth is taken (15 time units)
+GRIDS = [(48, 32), (96, 64), (192, 128), (384, 256)]
+REGIMES = [(ra, pr) for ra in (1e4, 3e4, 1e5) for pr in (0.71, 7.0)]
 
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--cfl", type=float, nargs="+", default=[1.0, 1.1, 1.2, 1.25, 1.3], help="target Courant numbers")
-    parser.add_argument(
-        "--cfl-limit",
-        type=float,
-        default=None,
-        help="Courant number that counts as divergence (default: the scheme's); raise it to see where the flow "
-        "itself goes unstable",
-    )
-    parser.add_argument("--episode-time", type=float, default=300.0, help="simulated time units per environment")
+    parser.add_argument("--quick", action="store_true", help="a tenth of every horizon and fewer cost samples")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random actions")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--no-compile", action="store_true", help="run the batches eagerly")
     parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "solver_stability.json")
     return parser.parse_args()
 
 
 class InstrumentedSolver(BoussinesqSolver):
-    """The solver with a per-environment record of the largest Courant number and velocities of its steps."""
+    """The solver with a per-environment record, over every step, of each scalar's least and greatest value."""
 
     def reset_records(self) -> None:
-        self.max_courant = torch.zeros(self.batch_size, dtype=torch.float64)
-        self.max_speed = torch.zeros(self.batch_size, 2, dtype=torch.float64)
+        self.extent = torch.stack(
+            (torch.full((self.batch_size,), math.inf), torch.full((self.batch_size,), -math.inf)), dim=-1
+        ).double()
+        self.steps = 0
 
-    def _controlled_step(self, fields, history, plan, previous_dt, remaining, max_velocity, *args):
-        out = super()._controlled_step(fields, history, plan, previous_dt, remaining, max_velocity, *args)
-        # the step just taken was planned from max_velocity, the flow before it; out[4] is the flow after it
-        dt, new_max_velocity = plan[1], out[4].double()
-        velocity = max_velocity.double()
-        courant = dt * (velocity[:, 0] / self.config.dx + velocity[:, 1] / self.config.dy)
+    def _controlled_step(self, fields, history, plan, previous_dt, remaining, measures, *args):
+        out = super()._controlled_step(fields, history, plan, previous_dt, remaining, measures, *args)
         active = remaining > REMAINING_TOLERANCE
-        self.max_courant = torch.maximum(self.max_courant, torch.where(active, courant, 0.0))
-        self.max_speed = torch.maximum(self.max_speed, new_max_velocity)
+        temperature = out[4][2][:, 0].double()  # the new flow's (B, 2) extent of T
+        self.extent[:, 0] = torch.where(active, torch.minimum(self.extent[:, 0], temperature[:, 0]), self.extent[:, 0])
+        self.extent[:, 1] = torch.where(active, torch.maximum(self.extent[:, 1], temperature[:, 1]), self.extent[:, 1])
         return out
 
 
-def pattern_actions() -> dict[str, torch.Tensor]:
-    """The violent fixed patterns, ``(2, N)`` each (two positions), as raw actions before the constraint."""
-    segments = torch.arange(N_SEGMENTS, dtype=torch.float64)
-    alternating = torch.where(segments % 2 == 0, 1.0, -1.0)
-    single_hot = (segments == 0).double()
-    sinusoid = torch.sin(2 * math.pi * (segments + 0.5) / N_SEGMENTS)
-    shift = N_SEGMENTS // 4  # second position: a quarter of the channel along
-    return {
-        name: torch.stack((pattern, pattern.roll(shift if name != "alternating" else 1)))
-        for name, pattern in [("alternating", alternating), ("single_hot", single_hot), ("sinusoid", sinusoid)]
-    }
+class FormerLimit(BoussinesqSolver):
+    """The step limit this benchmark's default replaced: Courant target and x-Fourier cap 0.2, taken apart."""
+
+    def step_limits(self, max_velocity: torch.Tensor, stable_dt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.config
+        velocity = max_velocity.double()
+        rate = velocity[:, 0] / cfg.dx + velocity[:, 1] / cfg.dy
+        fourier_dt = 0.2 * cfg.dx**2 / max(cfg.viscosity, cfg.kappa)
+        limit = (self.scheme.cfl / rate.clamp_min(1e-30)).clamp(max=min(fourier_dt, self.scheme.dt_max))
+        return limit, limit * (1 + CFL_DRIFT)
 
 
-def scenario_layout() -> tuple[list[str], torch.Tensor, torch.Tensor]:
-    """Scenario name per environment, the fixed raw actions of the pattern environments and their switching mask."""
-    patterns = pattern_actions()
-    names = ["random"] * N_RANDOM
-    fixed, switching = [], []
-    for kind, switch in [("fixed", False), ("switching", True)]:
-        for pattern, actions in patterns.items():
-            names += [f"{kind}_{pattern}"] * len(actions)
-            fixed.append(actions)
-            switching += [switch] * len(actions)
-    return names, torch.cat(fixed), torch.tensor(switching)
+def grid_scale_energy(temperature: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """``(B,)`` energy of the temperature's x-fluctuation at ``k_x dx >= 0.8 pi``, and in all ``k_x > 0``."""
+    spectrum = torch.fft.rfft(temperature.double(), dim=-1).abs().square().sum(-2)  # (B, nx/2 + 1)
+    nx = temperature.shape[-1]
+    theta = 2 * torch.arange(spectrum.shape[-1], dtype=torch.float64) / nx  # k_x dx in units of pi
+    return spectrum[:, theta >= GRID_SCALE].sum(-1).numpy(), spectrum[:, 1:].sum(-1).numpy()
 
 
-def run_batch(config: RBCConfig, scheme: SchemeConfig, episode_time: float, seed: int, compile_step: bool) -> dict:
-    """One episode of every scenario with ``scheme``; per-environment records."""
-    names, fixed, switching = scenario_layout()
-    batch = len(names)
+def bilinear(values: torch.Tensor, x0: float, dx: float, y0: float, dy: float):
+    """A callable of ``(x, y)`` interpolating ``values[j, i]`` given at ``(x0 + i dx, y0 + j dy)`` bilinearly."""
+
+    def at(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        x, y = torch.broadcast_tensors(x, y)
+        fx, fy = (x - x0) / dx, (y - y0) / dy
+        i = fx.floor().clamp(0, values.shape[1] - 2).long()
+        j = fy.floor().clamp(0, values.shape[0] - 2).long()
+        wx, wy = fx - i, fy - j
+        return (1 - wy) * ((1 - wx) * values[j, i] + wx * values[j, i + 1]) + wy * (
+            (1 - wx) * values[j + 1, i] + wx * values[j + 1, i + 1]
+        )
+
+    return at
+
+
+def prolong(state: FlowState, coarse: RBCConfig, fine: RBCConfig) -> FlowState:
+    """Environment 0 of ``state`` interpolated bilinearly onto the finer grid of ``fine``.
+
+    Periodic columns are added on both sides in x; the cell-centred fields get ghost rows beyond the walls
+    that put the wall value (no slip for ``u``, the wall temperatures for ``T``) on the wall.
+    """
+    dx, dy = coarse.dx, coarse.dy
+
+    def wrap(values: torch.Tensor) -> torch.Tensor:
+        return torch.cat((values[:, -1:], values, values[:, :1]), dim=1)
+
+    def with_ghosts(values: torch.Tensor, bottom: torch.Tensor, top: torch.Tensor) -> torch.Tensor:
+        return torch.cat(((2 * bottom - values[0])[None], values, (2 * top - values[-1])[None]), dim=0)
+
+    u, v, temperature = state.u[0].double(), state.v[0].double(), state.temperature[0].double()
+    zero = torch.zeros(coarse.nx, dtype=torch.float64)
+    bottom, top = state.bottom_temperature[0].double(), torch.full_like(zero, coarse.t_top)
+    y_ghost = -0.5 * coarse.ly - 0.5 * dy  # the ghost row below the first cell centre
+    return FlowState.from_fields(
+        fine,
+        T=bilinear(wrap(with_ghosts(temperature, bottom, top)), -0.5 * dx, dx, y_ghost, dy),
+        u=bilinear(wrap(with_ghosts(u, zero, zero)), -dx, dx, y_ghost, dy),
+        v=bilinear(wrap(v), -0.5 * dx, dx, -0.5 * coarse.ly, dy),
+    )
+
+
+def run_case(config: RBCConfig, start: FlowState, duration: float, seed: int) -> tuple[dict, FlowState]:
+    """One batch of ``N_ENVS`` environments from ``start``; the figures and the uncontrolled end state."""
     actuation = WallActuation(config.nx, N_SEGMENTS)
-    baseline = load_baseline(config)
-    solver = InstrumentedSolver(config, batch, scheme, dtype=torch.float32, compile=compile_step, state=baseline)
+    solver = InstrumentedSolver(config, N_ENVS, dtype=torch.float32, compile=True, state=start)
     solver.reset_records()
     generator = torch.Generator().manual_seed(seed)
-    alive = torch.ones(batch, dtype=torch.bool)
+    controlled = torch.arange(N_ENVS) > 0
+    alive = torch.ones(N_ENVS, dtype=torch.bool)
     divergences: list[dict] = []
-    n_actions = round(episode_time / ACTION_TIME)
+    n_actions = max(1, round(duration / ACTION_TIME))
+    grid_scale, total, bottom, top, mean_nu = [], [], [], [], []
     steps = 0
-    start = time.perf_counter()
-    for action in range(n_actions):
-        if action == 1:  # time past the compilation
-            steps, start = 0, time.perf_counter()
-        actions = torch.empty(batch, N_SEGMENTS, dtype=torch.float64)
-        actions[:N_RANDOM] = torch.rand(N_RANDOM, N_SEGMENTS, generator=generator, dtype=torch.float64) * 2 - 1
-        sign = torch.where(switching & (action % 2 == 1), -1.0, 1.0).double()
-        actions[N_RANDOM:] = sign[:, None] * fixed
-        profile = config.t_bottom + actuation(actions) * alive[:, None]  # a restarted environment runs calm
-        solver.set_bottom_temperature(profile)
-        while True:
-            try:
-                steps += solver.advance(ACTION_TIME)
-                break
-            except SimulationDiverged as error:  # the state is as before the advance: restart those, retry
-                for index, at in zip(error.env_indices, error.times, strict=True):
-                    divergences.append({"env": index, "scenario": names[index], "time": at, "reason": error.reason})
-                    alive[index] = False
-                solver.reset_envs(error.env_indices, baseline)
-                solver.set_bottom_temperature(config.t_bottom + actuation(actions) * alive[:, None])
-    elapsed = time.perf_counter() - start
-    return {
-        "names": names,
-        "alive": alive,
+    start_time = time.perf_counter()
+    for _ in range(n_actions):
+        actions = torch.rand(N_ENVS, N_SEGMENTS, generator=generator, dtype=torch.float64) * 2 - 1
+        wall = config.t_bottom + actuation(actions) * (controlled & alive)[:, None]
+        solver.set_bottom_temperature(wall)
+        try:
+            steps += solver.advance(ACTION_TIME)
+        except SimulationDiverged as error:
+            for index, at, field in zip(error.env_indices, error.times, error.fields, strict=True):
+                divergences.append({"env": index, "time": at, "reason": error.reason, "field": field})
+            alive[error.env_indices] = False
+            break  # a divergence at the default is the finding; the figures below cover the run up to it
+        energy, all_energy = grid_scale_energy(solver.state.temperature)
+        grid_scale.append(energy)
+        total.append(all_energy)
+        bottom.append(nusselt_bottom(solver.state, config).double().numpy())
+        top.append(nusselt_top(solver.state, config).double().numpy())
+        mean_nu.append(nusselt(solver.state, config).double().numpy())
+    elapsed = time.perf_counter() - start_time
+    simulated = float(solver.state.time[0] - start.time[0])
+    grid_scale, total = np.array(grid_scale), np.array(total)
+    bottom, top, mean_nu = np.array(bottom), np.array(top), np.array(mean_nu)
+    settled = slice(WINDOW, None)
+    share = grid_scale[settled] / np.maximum(total[settled], 1e-300)
+    # growth over the windows that end in the second half of the run (the first half holds the transient from a
+    # smooth start, whose grid-scale content begins at round-off); a run of fewer actions compares its ends
+    later = grid_scale[max(WINDOW, len(grid_scale) // 2) :]
+    earlier = grid_scale[max(WINDOW, len(grid_scale) // 2) - WINDOW : len(grid_scale) - WINDOW]
+    if len(later) == 0:
+        later, earlier = grid_scale[-1:], grid_scale[:1]
+    growth = later / np.maximum(earlier, 1e-300)
+    half = slice(len(mean_nu) // 2, None)
+    bounds = solver.scalar_bounds[:, 0].double()
+    span = bounds[:, 1] - bounds[:, 0]
+    overshoot = torch.maximum(bounds[:, 0] - solver.extent[:, 0], solver.extent[:, 1] - bounds[:, 1]).clamp_min(0) / span
+    per_env = []
+    for env in range(N_ENVS):
+        per_env.append(
+            {
+                "controlled": bool(controlled[env]),
+                "grid_scale_share_max": float(share[:, env].max()) if len(share) else math.nan,
+                "grid_scale_growth_max": float(growth[:, env].max()),
+                "nu_end": float(mean_nu[-1, env]),
+                "wall_mismatch_end": float(abs(bottom[-1, env] - top[-1, env]) / mean_nu[-1, env]),
+                "wall_mismatch_mean": float(abs(bottom[half, env].mean() - top[half, env].mean()) / mean_nu[half, env].mean()),
+                "t_min": float(solver.extent[env, 0]),
+                "t_max": float(solver.extent[env, 1]),
+                "bounds": bounds[env].tolist(),
+                "overshoot": float(overshoot[env]),
+            }
+        )
+    figures = {
+        "duration": simulated,
         "divergences": divergences,
-        "max_courant": solver.max_courant,
-        "max_speed": solver.max_speed,
-        "steps_per_time_unit": steps / ((n_actions - 1) * ACTION_TIME),
-        "seconds_per_episode_per_env": elapsed / batch * 300.0 / ((n_actions - 1) * ACTION_TIME),
+        "steps_per_time_unit": steps / max(simulated, 1e-9),
+        "seconds": elapsed,
         "compiled": solver.compiled,
+        "envs": per_env,
     }
+    end = solver.state.map(lambda t: t[:1].clone())
+    return figures, end
 
 
-def summarise(run: dict) -> dict[str, dict]:
-    """Per-scenario figures over the environments that did not diverge."""
-    scenarios: dict[str, dict] = {}
-    for name in dict.fromkeys(run["names"]):
-        members = torch.tensor([n == name for n in run["names"]])
-        ok = members & run["alive"]
-        courant = run["max_courant"][ok]
-        speed = run["max_speed"][ok]
-        scenarios[name] = {
-            "environments": int(members.sum()),
-            "diverged": int((members & ~run["alive"]).sum()),
-            "max_courant": courant.max().item() if ok.any() else math.nan,
-            "max_u": speed[:, 0].max().item() if ok.any() else math.nan,
-            "max_v": speed[:, 1].max().item() if ok.any() else math.nan,
-        }
-    return scenarios
+def stability_runs(quick: bool, seed: int) -> dict[str, dict]:
+    """Every regime and grid (see the module docstring)."""
+    scale = 0.1 if quick else 1.0
+    results: dict[str, dict] = {}
+    for ra, pr in REGIMES:
+        previous: tuple[RBCConfig, FlowState] | None = None
+        for nx, ny in GRIDS:
+            config = RBCConfig(nx=nx, ny=ny, ra=ra, pr=pr)
+            if nx <= 96 or (nx == 192 and ra == 1e4 and pr == 0.71):
+                duration = 300.0 if nx == 192 else 200.0
+                start, origin = perturbed_conduction_state(config), "perturbed conduction"
+            else:
+                start, duration = prolong(previous[1], previous[0], config), 50.0 if nx == 192 else 10.0
+                origin = f"{previous[0].nx}x{previous[0].ny} end state"
+            duration *= scale
+            print(f"Ra {ra:g}, Pr {pr:g}, {nx}x{ny}: {duration:g} time units from {origin} ...", flush=True)
+            figures, end = run_case(config, start, duration, seed)
+            figures["start"] = origin
+            results[f"ra{ra:g}_pr{pr:g}_{nx}x{ny}"] = {"ra": ra, "pr": pr, "nx": nx, "ny": ny, **figures}
+            print(
+                f"  {figures['steps_per_time_unit']:.1f} steps/tu, {len(figures['divergences'])} divergences, "
+                f"{figures['seconds']:.0f} s",
+                flush=True,
+            )
+            if nx == 96 or nx == 192:
+                previous = (config, end)
+    return results
 
 
-def accuracy_profiles(config: RBCConfig) -> list[torch.Tensor]:
-    """The actuation sequence of the accuracy figure of ``benchmarks/solver_speed.py``."""
-    return actuation_profiles(config, max(ACCURACY_ACTIONS, 8))[:ACCURACY_ACTIONS]
+def cost_comparison(quick: bool, seed: int) -> dict:
+    """Wall time and steps of the default against :class:`FormerLimit` at Ra 1e4 on 96x64, compiled, in turns."""
+    config = RBCConfig()
+    actuation = WallActuation(config.nx, N_SEGMENTS)
+    rounds, sample_actions = (3, 4) if quick else (7, 10)
+    results = {}
+    solvers = {}
+    for batch in (1, 8):
+        for name, kind in [("former", FormerLimit), ("default", BoussinesqSolver)]:
+            solver = kind(config, batch, dtype=torch.float32, compile=True, state=load_baseline(config))
+            solvers[(batch, name)] = (solver, torch.Generator().manual_seed(seed))
 
+    def sample(key: tuple[int, str], n_actions: int) -> tuple[float, int]:
+        solver, generator = solvers[key]
+        steps, start = 0, time.perf_counter()
+        for _ in range(n_actions):
+            actions = torch.rand(solver.batch_size, N_SEGMENTS, generator=generator, dtype=torch.float64) * 2 - 1
+            solver.set_bottom_temperature(config.t_bottom + actuation(actions))
+            steps += solver.advance(ACTION_TIME)
+        return time.perf_counter() - start, steps
 
-def accuracy(config: RBCConfig, scheme: SchemeConfig, reference: torch.Tensor) -> float:
-    """Max relative Nu(t) deviation from the ``dt = 0.002`` ``reference``, as in ``benchmarks/solver_speed.py``."""
-    history = nusselt_history(config, scheme, torch.float32, "cpu", accuracy_profiles(config))
-    return ((history - reference).abs() / reference).max().item()
+    for key in solvers:
+        sample(key, 2)  # compilation and warm-up
+    samples: dict[tuple[int, str], list[tuple[float, int]]] = {key: [] for key in solvers}
+    for _ in range(rounds):
+        for key in solvers:
+            samples[key].append(sample(key, sample_actions))
+    for batch in (1, 8):
+        row = {}
+        for name in ("former", "default"):
+            taken = samples[(batch, name)]
+            seconds = statistics.median(s for s, _ in taken)
+            row[name] = {
+                "seconds_per_episode_per_env": seconds / batch * 300.0 / (sample_actions * ACTION_TIME),
+                "steps_per_time_unit": sum(n for _, n in taken) / (len(taken) * sample_actions * ACTION_TIME),
+                "compiled": solvers[(batch, name)][0].compiled,
+            }
+        row["time_ratio"] = row["default"]["seconds_per_episode_per_env"] / row["former"]["seconds_per_episode_per_env"]
+        row["steps_ratio"] = row["default"]["steps_per_time_unit"] / row["former"]["steps_per_time_unit"]
+        results[f"B{batch}"] = row
+    return {"rounds": rounds, "sample_time_units": sample_actions * ACTION_TIME, "by_batch": results}
 
 
 def markdown(summary: dict) -> str:
     lines = [
-        f"Solver stability, 96x64, scheme ab2cn, float32, B={summary['batch_size']}, "
-        f"{summary['episode_time']:g} time units per environment, divergence beyond Courant {summary['cfl_limit']:g}, "
-        f"torch {summary['torch']}",
+        f"Solver stability, scheme ab2cn (default limits), float32, {N_ENVS} environments per case (env 0 "
+        f"uncontrolled, 1-2 random actions at the cap), {summary['threads']} thread(s), torch {summary['torch']}",
         "",
-        "| CFL | scenario | envs | diverged | max Courant | max abs u | max abs v |",
-        "|---|---|---|---|---|---|---|",
+        "| Ra | Pr | grid | start | time units | steps / tu | diverged | env | grid-scale share max | "
+        "grid-scale growth max (15 tu) | Nu end | wall mismatch end | wall mismatch mean | T min | T max | overshoot |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for cfl, row in summary["by_cfl"].items():
-        for name, figures in row["scenarios"].items():
+    for case in summary["cases"].values():
+        for env, figures in enumerate(case["envs"]):
+            label = "uncontrolled" if not figures["controlled"] else f"actuated {env}"
             lines.append(
-                f"| {cfl} | {name} | {figures['environments']} | {figures['diverged']} | {figures['max_courant']:.3f} | "
-                f"{figures['max_u']:.3f} | {figures['max_v']:.3f} |"
+                f"| {case['ra']:g} | {case['pr']:g} | {case['nx']}x{case['ny']} | {case['start']} | {case['duration']:g} | "
+                f"{case['steps_per_time_unit']:.1f} | {len(case['divergences'])} | {label} | "
+                f"{figures['grid_scale_share_max']:.1e} | {figures['grid_scale_growth_max']:.2f} | {figures['nu_end']:.5f} | "
+                f"{figures['wall_mismatch_end']:.1e} | {figures['wall_mismatch_mean']:.1e} | {figures['t_min']:.4f} | "
+                f"{figures['t_max']:.4f} | {figures['overshoot']:.1e} |"
             )
+    failures = [(key, d) for key, case in summary["cases"].items() for d in case["divergences"]]
+    if failures:
+        lines += ["", "| case | env | time | reason | field |", "|---|---|---|---|---|"]
+        lines += [f"| {key} | {d['env']} | {d['time']:.2f} | {d['reason']} | {d['field']} |" for key, d in failures]
+    cost = summary["cost"]
     lines += [
         "",
-        "| CFL | divergences | max Courant (all) | steps / time unit | s / episode / env | Nu(t) accuracy |",
+        f"Cost at Ra 1e4, 96x64, compiled: medians of {cost['rounds']} samples of {cost['sample_time_units']:g} time units "
+        "of random actions at the cap, the configurations in turns",
+        "",
+        "| B | limit | s / episode / env | steps / time unit | time ratio | steps ratio |",
         "|---|---|---|---|---|---|",
     ]
-    for cfl, row in summary["by_cfl"].items():
-        lines.append(
-            f"| {cfl} | {len(row['divergences'])} | {row['max_courant']:.3f} | {row['steps_per_time_unit']:.1f} | "
-            f"{row['seconds_per_episode_per_env']:.2f} | {row['max_rel_nu_error']:.2e} |"
-        )
-    failures = [(cfl, d) for cfl, row in summary["by_cfl"].items() for d in row["divergences"]]
-    if failures:
-        lines += ["", "| CFL | diverged env | scenario | time | reason |", "|---|---|---|---|---|"]
-        lines += [f"| {cfl} | {d['env']} | {d['scenario']} | {d['time']:.2f} | {d['reason']} |" for cfl, d in failures]
+    for batch, row in cost["by_batch"].items():
+        for name in ("former", "default"):
+            figures = row[name]
+            ratios = f"{row['time_ratio']:.3f} | {row['steps_ratio']:.3f}" if name == "default" else "1 | 1"
+            lines.append(
+                f"| {batch[1:]} | {name} | {figures['seconds_per_episode_per_env']:.2f} | "
+                f"{figures['steps_per_time_unit']:.1f} | {ratios} |"
+            )
     return "\n".join(lines)
-
-
-def scheme(cfl: float, cfl_limit: float | None) -> SchemeConfig:
-    return SchemeConfig.preset("ab2cn", cfl=cfl, **({} if cfl_limit is None else {"cfl_limit": cfl_limit}))
 
 
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
-    # each target Courant number is a graph of its own (two, with the masked end of an advance): more than
-    # dynamo's default of 8 per function would leave the later targets to run eagerly
-    torch._dynamo.config.recompile_limit = max(8, 2 * len(args.cfl) + 2)
-    config = RBCConfig()
-    print("Nu(t) reference at dt = 0.002 ...", flush=True)
-    paper = SchemeConfig.preset("paper", fixed_dt=PAPER_DT)
-    reference = nusselt_history(config, paper, torch.float64, "cpu", accuracy_profiles(config))
-    by_cfl: dict[str, dict] = {}
-    for cfl in args.cfl:
-        print(f"CFL {cfl}: {args.episode_time:g} time units of every scenario ...", flush=True)
-        fast_scheme = scheme(cfl, args.cfl_limit)
-        run = run_batch(config, fast_scheme, args.episode_time, args.seed, not args.no_compile)
-        scenarios = summarise(run)
-        by_cfl[f"{cfl:g}"] = {
-            "scenarios": scenarios,
-            "divergences": run["divergences"],
-            "max_courant": max(s["max_courant"] for s in scenarios.values()),
-            "steps_per_time_unit": run["steps_per_time_unit"],
-            "seconds_per_episode_per_env": run["seconds_per_episode_per_env"],
-            "compiled": run["compiled"],
-            "max_rel_nu_error": accuracy(config, fast_scheme, reference),
-        }
+    # every grid and regime is a graph of its own (two, with the masked end of an advance), more than dynamo's
+    # default of 8 per function
+    torch._dynamo.config.recompile_limit = 4 * len(GRIDS) * len(REGIMES) + 8
+    cases = stability_runs(args.quick, args.seed)
+    cost = cost_comparison(args.quick, args.seed)
     summary = {
         "device_name": platform.processor() or platform.machine(),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
-        "batch_size": len(scenario_layout()[0]),
-        "episode_time": args.episode_time,
-        "cfl_limit": scheme(1.0, args.cfl_limit).cfl_limit,
+        "quick": args.quick,
         "seed": args.seed,
-        "by_cfl": by_cfl,
+        "cases": cases,
+        "cost": cost,
     }
     save_results(args.output, summary, markdown(summary))
 

@@ -7,9 +7,13 @@ from sb3_convection.physics.diagnostics import (
     local_nusselt,
     max_divergence,
     nusselt,
+    nusselt_bottom,
     nusselt_depth,
+    nusselt_top,
+    nusselt_volume,
     roll_count,
 )
+from sb3_convection.physics.grid import cell_centres_x, cell_centres_y, face_positions_x, face_positions_y
 from sb3_convection.physics.solver import BoussinesqSolver
 from sb3_convection.physics.state import FlowState, SimulationDiverged
 
@@ -21,11 +25,18 @@ __all__ = [
     "SchemeConfig",
     "SimulationDiverged",
     "WallCondition",
+    "cell_centres_x",
+    "cell_centres_y",
+    "face_positions_x",
+    "face_positions_y",
     "kinetic_energy",
     "load_baseline",
     "local_nusselt",
     "max_divergence",
     "nusselt",
+    "nusselt_bottom",
     "nusselt_depth",
+    "nusselt_top",
+    "nusselt_volume",
     "roll_count",
 ]

@@ -146,27 +146,22 @@ class SchemeConfig:
 
     Every environment of a batch chooses its own step from its own state, so that environments never
     influence each other. At the start of an advance an environment plans equal steps that end the advance
-    exactly on time, each as large as keeps the Courant number at ``cfl``, the explicit Fourier number at
-    ``fourier`` and the step below ``dt_max``. It keeps that step, so that its Crank-Nicolson inverses are
-    formed once, unless its flow speeds up enough for the Courant number to exceed ``cfl`` by more than
-    10 % (``solver.CFL_DRIFT``); it then plans the rest of the advance afresh in the same way.
+    exactly on time, each as large as keeps the Courant number at ``cfl``, below the step that the linear
+    stability analysis of the scheme allows its flow (:mod:`sb3_convection.physics.stability`: advection and
+    diffusion together, every diffusivity, each cell's velocity) less a small headroom, and below ``dt_max``.
+    It keeps that step, so that its Crank-Nicolson inverses are formed once, while the Courant number stays
+    within 10 % of ``cfl`` (``solver.CFL_DRIFT``) and the step within the stable one; it then plans the rest of
+    the advance afresh in the same way. The stable step, not ``cfl``, sets the step on fine grids and at
+    high Ra (``benchmarks/solver_stability.py`` measures where).
 
     :param name: ``"ab2cn"``: Adams-Bashforth 2 for advection, buoyancy and x-diffusion, Crank-Nicolson for the
         stiff y-diffusion (the fast default). ``"paper"``: Adams-Bashforth 2 for everything, as in the paper.
-    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step (it may drift up to
-        10 % above while the step is kept), near the stability limit: at Ra = 1e4, 32 environments under
-        random, fixed and switching actuation at the amplitude cap (``benchmarks/solver_stability.py``) ran
-        300 time units each without a failure and with the same velocity maxima at targets 1.0 to 1.3
-        (steps up to Courant 1.43); with the ``cfl_limit`` guard lifted, grid-scale velocity grows from a
-        target of 1.4 on (Courant 1.54), and the guard catches it. The default 1.25 (steps up to Courant
-        1.375) changes the transient Nu by 1.6e-4 against a ``dt = 0.002`` reference
-        (``benchmarks/solver_speed.py``; 1.0 gives 9.5e-5 with 24 % more steps). Flows stronger than the
-        paper's (higher Ra) may need less.
-    :param fourier: limit of the explicit Fourier number (``dt kappa (1/dx^2 + 1/dy^2)`` for ``"paper"``,
-        ``dt kappa / dx^2`` for ``"ab2cn"``, with the largest diffusivity). AB2 is stable below 0.25.
+    :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step, for accuracy (it may
+        drift up to 10 % above while the step is kept). The default 1.25 changes the transient Nu by about
+        1.6e-4 against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``).
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
     :param fixed_dt: if set, every step has this size (the paper's 750 substeps per 1.5 time units are
-        ``fixed_dt=0.002``); the adaptive limits are then only checked.
+        ``fixed_dt=0.002``); the limits are then only checked, and a step beyond the stable one is a divergence.
     :param dt_min: a stable step below this means the simulation diverged.
     :param cfl_limit: a step beyond this Courant number is a diverged simulation.
     :param velocity_limit: a velocity beyond this (in free-fall units) is a diverged simulation.
@@ -174,7 +169,6 @@ class SchemeConfig:
 
     name: SchemeName = "ab2cn"
     cfl: float = 1.25
-    fourier: float = 0.2
     dt_max: float = 0.05
     fixed_dt: float | None = None
     dt_min: float = 1e-6
@@ -184,8 +178,8 @@ class SchemeConfig:
     def __post_init__(self) -> None:
         if self.name not in ("ab2cn", "paper"):
             raise ValueError(f"unknown time scheme {self.name!r}: expected one of 'ab2cn', 'paper'")
-        if self.cfl <= 0 or self.fourier <= 0 or self.dt_max <= 0:
-            raise ValueError("cfl, fourier and dt_max must be positive")
+        if self.cfl <= 0 or self.dt_max <= 0:
+            raise ValueError("cfl and dt_max must be positive")
         if self.fixed_dt is not None and not self.fixed_dt > 0:
             raise ValueError(f"fixed_dt must be positive, got {self.fixed_dt}")
 
@@ -195,10 +189,11 @@ class SchemeConfig:
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> SchemeConfig:
-        """The named scheme with its default limits (``"paper"``: CFL 0.1 and Fo 0.25 as in section 2.2)."""
+        """The named scheme with its default limits (``"paper"``: CFL 0.1 as in section 2.2; its Fo 0.25 is the
+        stability analysis's limit of pure diffusion for the explicit scheme)."""
         presets: dict[str, dict[str, Any]] = {
             "ab2cn": {},
-            "paper": {"cfl": 0.1, "fourier": 0.25, "dt_max": math.inf, "cfl_limit": 1.0},
+            "paper": {"cfl": 0.1, "dt_max": math.inf, "cfl_limit": 1.0},
         }
         if name not in presets:
             raise ValueError(f"unknown time scheme {name!r}: expected one of {sorted(presets)}")

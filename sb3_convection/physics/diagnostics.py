@@ -46,6 +46,34 @@ def nusselt_depth(state: FlowState, config: RBCConfig) -> Tensor:
     return nusselt(state, config) * config.ly / HALF_HEIGHT
 
 
+def nusselt_bottom(state: FlowState, config: RBCConfig) -> Tensor:
+    """Nusselt number of the bottom wall alone, paper normalisation (conduction = 0.5), ``(B,)``."""
+    return wall_nusselt_profiles(state, config)[0].mean(-1)
+
+
+def nusselt_top(state: FlowState, config: RBCConfig) -> Tensor:
+    """Nusselt number of the top wall alone, paper normalisation (conduction = 0.5), ``(B,)``."""
+    return wall_nusselt_profiles(state, config)[1].mean(-1)
+
+
+def nusselt_volume(state: FlowState, config: RBCConfig) -> Tensor:
+    """Volume-averaged heat flux ``<v T - kappa dT/dy>`` as a Nusselt number, paper normalisation, ``(B,)``.
+
+    ``H <J> / (kappa (T_H - T_C))``, with the flux ``J`` of the scheme's own discretisation at the horizontal
+    faces (``v`` times the mean of the two cells' ``T``, the one-sided wall gradients at the walls) and the
+    faces weighted by the depth they stand for (half a cell at each wall). In a steady state the
+    horizontally averaged flux is the same at every face, so this equals the wall Nusselt numbers; in
+    an unsteady one it differs from them by the rate of change of the stored heat.
+    """
+    temperature, kappa, dy = state.temperature, config.kappa, config.dy
+    interior = state.v[:, 1:-1] * 0.5 * (temperature[:, 1:] + temperature[:, :-1])
+    interior = interior - kappa * (temperature[:, 1:] - temperature[:, :-1]) / dy
+    bottom = -kappa * (temperature[:, 0] - state.bottom_temperature) / (0.5 * dy)
+    top = -kappa * (config.t_top - temperature[:, -1]) / (0.5 * dy)
+    flux = (interior.sum(-2) * dy + 0.5 * dy * (bottom + top)).mean(-1) / config.ly
+    return HALF_HEIGHT * flux / (kappa * config.delta_t)
+
+
 def segment_weights(n_columns: int, n_segments: int) -> Tensor:
     """``(n_segments, n_columns)`` matrix averaging grid columns over equal segments of the periodic wall.
 

@@ -7,17 +7,8 @@ import math
 import torch
 
 from sb3_convection.physics.config import RBCConfig
+from sb3_convection.physics.grid import cell_centres_x, cell_centres_y
 from sb3_convection.physics.state import FlowState
-
-
-def cell_centres_y(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-    """``y`` of the cell centres, ``(ny,)``, from ``-ly/2 + dy/2`` to ``ly/2 - dy/2``."""
-    return -0.5 * config.ly + (torch.arange(config.ny, dtype=dtype) + 0.5) * config.dy
-
-
-def cell_centres_x(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-    """``x`` of the cell centres, ``(nx,)``."""
-    return (torch.arange(config.nx, dtype=dtype) + 0.5) * config.dx
 
 
 def conduction_state(config: RBCConfig, batch_size: int = 1) -> FlowState:
@@ -25,21 +16,7 @@ def conduction_state(config: RBCConfig, batch_size: int = 1) -> FlowState:
 
     The linear profile is an exact fixed point of the discrete equations (its ghost values extrapolate it).
     """
-    ny, nx = config.ny, config.nx
-    fraction = (cell_centres_y(config) + 0.5 * config.ly) / config.ly  # 0 at the bottom wall, 1 at the top
-    scalars = torch.zeros(batch_size, len(config.scalars), ny, nx, dtype=torch.float64)
-    for index, spec in enumerate(config.scalars):
-        if spec.bottom.kind == "dirichlet" and spec.top.kind == "dirichlet":
-            profile = spec.bottom.value + (spec.top.value - spec.bottom.value) * fraction
-            scalars[:, index] = profile[:, None]
-    return FlowState(
-        u=torch.zeros(batch_size, ny, nx, dtype=torch.float64),
-        v=torch.zeros(batch_size, ny + 1, nx, dtype=torch.float64),
-        scalars=scalars,
-        pressure=torch.zeros(batch_size, ny, nx, dtype=torch.float64),
-        bottom_temperature=torch.full((batch_size, nx), config.t_bottom, dtype=torch.float64),
-        time=torch.zeros(batch_size, dtype=torch.float64),
-    )
+    return FlowState.from_fields(config, batch_size=batch_size)
 
 
 def perturbed_conduction_state(

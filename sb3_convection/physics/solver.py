@@ -60,6 +60,7 @@ from sb3_convection.physics.operators import (
     pad_x,
     to_v_faces,
 )
+from sb3_convection.physics.stability import StabilityTable
 from sb3_convection.physics.state import FlowState, SimulationDiverged
 
 Tensor = torch.Tensor
@@ -124,19 +125,26 @@ class BoussinesqSolver:
         self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
         self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
         self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
+        self._stability = StabilityTable(config.dx / dy, self.scheme.implicit_y_diffusion, dtype, self.device)
+        # every diffusivity of the equations bounds the step (viscosity for u and v, one per scalar)
+        diffusivities = sorted({config.viscosity, *(s.diffusivity for s in specs)})
+        self._stability_diffusivities = torch.tensor(diffusivities, **factory)
+        self._bin_tops = torch.arange(1, STABILITY_BINS + 1, **factory) / STABILITY_BINS
+        # the maximum principle bounds a scalar whose walls add no heat: Dirichlet or no-flux at both walls
+        self._bounded_scalars = [all(w.kind == "dirichlet" or w.value == 0 for w in (s.bottom, s.top)) for s in specs]
         self.compiled = compile
         self._build_step_functions()
         self.reset(state)
 
     def _build_step_functions(self) -> None:
-        self._plan_function: Callable[..., tuple] = self._plan_step
+        self._plan_function: Callable[..., tuple] = self._first_plan
         self._physics_function: Callable[..., tuple] = self._masked_step
         if self.compiled:
             # on CPU, a C++ wrapper around the generated kernels instead of a Python one: about 20 % faster per
             # step at B = 1 and 4 % at B = 32 (side by side in one process), for about 12 s more on a cold first
             # compile; elsewhere it is unmeasured
             options = {"cpp_wrapper": self.device.type == "cpu"}
-            self._plan_function = torch.compile(self._plan_step, dynamic=False, options=options)
+            self._plan_function = torch.compile(self._first_plan, dynamic=False, options=options)
             self._physics_function = torch.compile(self._masked_step, dynamic=False, options=options)
 
     def __getstate__(self) -> dict:
@@ -161,6 +169,7 @@ class BoussinesqSolver:
             raise ValueError(f"state has {state.batch_size} environments, the solver {self.batch_size}")
         state.check_shapes(self.config)
         self.state = state.to(device=self.device, dtype=self.dtype)
+        self.scalar_bounds = self._bounds_of(self.state)
 
     def reset_envs(self, env_indices: list[int] | Tensor, state: FlowState) -> None:
         """Replace the environments ``env_indices`` by ``state`` (one environment, or one per index)."""
@@ -179,19 +188,51 @@ class BoussinesqSolver:
             return tensor
 
         self.state = FlowState(**{name: replace(name, t) for name, t in self.state.with_history()._tensor_fields().items()})
+        self.scalar_bounds = self.scalar_bounds.index_put((index,), self._bounds_of(new))
+
+    def _bounds_of(self, state: FlowState) -> Tensor:
+        """``(B, S, 2)``: the least and greatest values the maximum principle allows each scalar of ``state``.
+
+        They span the scalar's initial field and its Dirichlet wall values (the bottom temperature of each
+        environment included); ``-inf`` and ``inf`` for a scalar with a wall flux, which the principle does
+        not bound.
+        """
+        scalars = state.scalars
+        low, high = scalars.amin(dim=(-2, -1)), scalars.amax(dim=(-2, -1))
+        for index, spec in enumerate(self.config.scalars):
+            if not self._bounded_scalars[index]:
+                low[:, index], high[:, index] = -math.inf, math.inf
+                continue
+            for wall in (spec.bottom, spec.top):
+                if wall.kind == "dirichlet":
+                    low[:, index] = low[:, index].clamp(max=wall.value)
+                    high[:, index] = high[:, index].clamp(min=wall.value)
+        low[:, 0] = torch.minimum(low[:, 0], state.bottom_temperature.amin(-1))
+        high[:, 0] = torch.maximum(high[:, 0], state.bottom_temperature.amax(-1))
+        return torch.stack((low, high), dim=-1)
 
     def set_bottom_temperature(self, profile: Tensor | np.ndarray) -> None:
-        """Set the bottom-wall temperature ``T_H + dT(x)`` of every environment, shape ``(B, nx)``.
+        """Set the bottom-wall temperature ``T_H + dT(x)`` of every environment, shape ``(B, nx)`` (``(nx,)`` for ``B = 1``).
 
-        It is held until the next call (the actuation is piecewise constant in time).
+        Entry ``i`` is the wall temperature under cell ``i``, at ``x = (i + 1/2) dx``
+        (:func:`~sb3_convection.physics.grid.cell_centres_x`), or its average over the cell's wall face
+        ``[i dx, (i + 1) dx]``: the second-order scheme does not tell the two apart. It is held until the next
+        call (the actuation is piecewise constant in time), and it widens the bounds of the temperature's
+        maximum-principle guard (see :meth:`advance`) until the environment is reset.
         """
         profile = torch.as_tensor(profile)
         expected = (self.batch_size, self.config.nx)
+        if self.batch_size == 1 and tuple(profile.shape) == expected[1:]:
+            profile = profile[None]
         if tuple(profile.shape) != expected:
             raise ValueError(f"bottom temperature must have shape {expected}, got {tuple(profile.shape)}")
         if not torch.isfinite(profile).all():
             raise ValueError("bottom temperature contains NaN or infinite values")
         self.state.bottom_temperature = profile.to(device=self.device, dtype=self.dtype).clone()
+        bounds = self.scalar_bounds.clone()
+        bounds[:, 0, 0] = torch.minimum(bounds[:, 0, 0], self.state.bottom_temperature.amin(-1))
+        bounds[:, 0, 1] = torch.maximum(bounds[:, 0, 1], self.state.bottom_temperature.amax(-1))
+        self.scalar_bounds = bounds
 
     # ----------------------------------------------------------------------------------------------
     # time stepping
@@ -266,56 +307,117 @@ class BoussinesqSolver:
         u_next = u_star - gradient_x(psi, dx)
         v_next = v_star - torch.cat((wall, gradient_y(psi, dy), wall), dim=-2)
         p_next = p + psi / dt3
-        speed = torch.stack((u_next.abs().amax(dim=(-2, -1)), v_next.abs().amax(dim=(-2, -1))), dim=-1)
-        return u_next, v_next, s_next, p_next, new_u, new_v, new_s, speed
+        return u_next, v_next, s_next, p_next, new_u, new_v, new_s
+
+    def _flow_measures(self, u: Tensor, v: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """What the next step's plan and checks read from a flow; pure function.
+
+        The stable step is that of :mod:`sb3_convection.physics.stability` with each cell's velocity (the mean
+        of its faces' in each direction) and each diffusivity. The stable step falls as ``|u|`` or ``|v|``
+        grows, so the cells are not looked up one by one: they are sorted into ``STABILITY_BINS`` equal bins
+        of ``|u|``, and each bin counts with the top of its ``|u|`` range and the largest ``|v|`` in it, a
+        velocity at least as fast in both directions as any of its cells'.
+
+        :return: ``(B, 2)`` max ``|u|`` and ``|v|``; ``(B,)`` float64 stable step; ``(B, S, 2)`` least and greatest
+            value of each scalar.
+        """
+        cfg = self.config
+        speed = torch.stack((u.abs().amax(dim=(-2, -1)), v.abs().amax(dim=(-2, -1))), dim=-1)
+        u_cells = (0.5 * (u + torch.cat((u[..., 1:], u[..., :1]), dim=-1))).abs().flatten(1)
+        v_cells = (0.5 * (v[:, 1:] + v[:, :-1])).abs().flatten(1)
+        top_u = speed[:, :1]  # the fastest face bounds every cell's mean of two faces
+        position = (u_cells / top_u.clamp_min(torch.finfo(u.dtype).tiny) * STABILITY_BINS).nan_to_num(0.0)
+        bins = position.floor().clamp(0, STABILITY_BINS - 1).long()
+        v_bins = v_cells.new_zeros(len(v_cells), STABILITY_BINS).scatter_reduce(1, bins, v_cells, "amax")
+        u_bins = top_u * self._bin_tops  # (B, bins)
+        diffusivity = self._stability_diffusivities.view(1, -1, 1)
+        fourier = self._stability.stable_fourier(
+            u_bins[:, None] * (cfg.dx / diffusivity), v_bins[:, None] * (cfg.dy / diffusivity)
+        )
+        stable_dt = (fourier * (cfg.dx**2 / diffusivity)).amin(dim=(1, 2)).double()
+        extent = torch.stack((s.amin(dim=(-2, -1)), s.amax(dim=(-2, -1))), dim=-1)
+        return speed, stable_dt, extent
 
     def max_velocity(self) -> Tensor:
         """``(B, 2)``: max ``|u|`` and max ``|v|`` of each environment."""
         return torch.stack((self.state.u.abs().amax(dim=(-2, -1)), self.state.v.abs().amax(dim=(-2, -1))), dim=-1)
 
-    def step_limit(self, max_velocity: Tensor) -> Tensor:
-        """Largest stable step ``(B,)`` (float64) for the given ``(B, 2)`` max velocities."""
+    def stable_step(self) -> Tensor:
+        """``(B,)`` float64: the largest step the linear stability analysis allows each environment's flow."""
+        return self._flow_measures(self.state.u, self.state.v, self.state.scalars)[1]
+
+    def step_limits(self, max_velocity: Tensor, stable_dt: Tensor) -> tuple[Tensor, Tensor]:
+        """The step to plan and the largest step to keep, ``(B,)`` float64 each.
+
+        The planned step is the smallest of the step at the target Courant number ``cfl``, the stable step
+        less a headroom of ``CFL_DRIFT`` and ``dt_max``. A planned step is kept while it stays within
+        ``1 + CFL_DRIFT`` of the Courant and ``dt_max`` parts and below the stable step itself, so the
+        drift never leaves the stability bound.
+
+        :param max_velocity: ``(B, 2)`` max ``|u|`` and ``|v|``.
+        :param stable_dt: ``(B,)`` stable step of the flow (:meth:`stable_step`).
+        """
         cfg, scheme = self.config, self.scheme
+        stable_dt = stable_dt.to(torch.float64)
         if scheme.fixed_dt is not None:
-            return torch.full_like(max_velocity[:, 0], scheme.fixed_dt, dtype=torch.float64)
+            fixed = torch.full_like(stable_dt, scheme.fixed_dt)
+            return fixed, fixed
         max_velocity = max_velocity.to(torch.float64)
         rate = max_velocity[:, 0] / cfg.dx + max_velocity[:, 1] / cfg.dy
-        dt_cfl = scheme.cfl / rate.clamp_min(1e-30)
-        largest_diffusivity = max(cfg.viscosity, *(s.diffusivity for s in cfg.scalars))
-        explicit_stiffness = 1 / cfg.dx**2 if scheme.implicit_y_diffusion else 1 / cfg.dx**2 + 1 / cfg.dy**2
-        dt_fourier = scheme.fourier / (largest_diffusivity * explicit_stiffness)
-        return dt_cfl.clamp(max=min(dt_fourier, scheme.dt_max))
+        accuracy = (scheme.cfl / rate.clamp_min(1e-30)).clamp(max=scheme.dt_max)
+        planned = torch.minimum(accuracy, stable_dt / (1 + STABILITY_HEADROOM))
+        return planned, torch.minimum(accuracy * (1 + CFL_DRIFT), stable_dt)
 
     def _plan_step(
-        self, previous_dt: Tensor, remaining: Tensor, max_velocity: Tensor, planned_dt: Tensor
+        self,
+        previous_dt: Tensor,
+        remaining: Tensor,
+        measures: tuple[Tensor, Tensor, Tensor],
+        planned_dt: Tensor,
+        bounds: Tensor,
     ) -> tuple[tuple[Tensor, ...], Tensor]:
         """Each environment's next step and its checks; pure function.
 
-        An environment keeps its planned step while that stays within ``1 + CFL_DRIFT`` of the stable limit,
-        and otherwise re-plans equal steps to the end of the advance.
+        An environment keeps its planned step while :meth:`step_limits` allows it, and otherwise re-plans
+        equal steps to the end of the advance.
 
         :param previous_dt: ``(B,)`` float64, 0 where there is no Adams-Bashforth history yet.
         :param remaining: ``(B,)`` float64 time left in the advance.
-        :param max_velocity: ``(B, 2)`` max ``|u|`` and ``|v|``.
+        :param measures: the flow's :meth:`_flow_measures`.
         :param planned_dt: ``(B,)`` float64 step planned so far (``inf`` before the first step of an advance).
+        :param bounds: ``(B, S, 2)`` the values each scalar must stay within, tolerance included.
         :return: the plan: ``active``, ``dt`` (float64), ``dt`` and the AB2 ratio in the solver's dtype, a ``(B,)``
-            failure code (see :data:`FAILURES`) and the ``(B,)`` mask of re-planned environments; and the flags
-            ``(any failure, any re-planned)``.
+            failure code (see :data:`FAILURES`; ``BOUNDS_FAILURE + k`` for scalar ``k`` outside its bounds) and
+            the ``(B,)`` mask of re-planned environments; and the flags ``(any failure, any re-planned)``.
         """
         scheme = self.scheme
+        max_velocity, stable_dt, extent = measures
         active = remaining > REMAINING_TOLERANCE
-        limit = self.step_limit(max_velocity)
-        replan = active & (planned_dt > limit * (1 + CFL_DRIFT))
+        limit, keep = self.step_limits(max_velocity, stable_dt)
+        replan = active & (planned_dt > keep)
         n_steps = torch.ceil(remaining / limit - 1e-9).clamp_min(1)
         dt = torch.where(replan, remaining / n_steps, planned_dt)
         ratio = torch.where(previous_dt > 0, dt / previous_dt.clamp_min(1e-30), torch.zeros_like(dt))
         rate = max_velocity[:, 0].double() / self.config.dx + max_velocity[:, 1].double() / self.config.dy
         unstable = ~torch.isfinite(max_velocity).all(-1) | (max_velocity.amax(-1) > scheme.velocity_limit)
+        # NaN fails both comparisons, so a non-finite scalar counts as outside its bounds
+        outside = ~((extent[..., 0] >= bounds[..., 0]) & (extent[..., 1] <= bounds[..., 1]))  # (B, S)
+        first_outside = torch.argmax(outside.long(), dim=-1)
+        # an adaptive step stays below the stable step by construction; a fixed one is only checked
+        beyond_stable = (dt > stable_dt) if scheme.fixed_dt is not None else torch.zeros_like(active)
         failure = (
             torch.where(
                 unstable,
                 1,
-                torch.where(limit < scheme.dt_min, 2, torch.where(dt * rate > scheme.cfl_limit, 3, 0)),
+                torch.where(
+                    outside.any(-1),
+                    BOUNDS_FAILURE + first_outside,
+                    torch.where(
+                        limit < scheme.dt_min,
+                        2,
+                        torch.where(dt * rate > scheme.cfl_limit, 3, torch.where(beyond_stable, 4, 0)),
+                    ),
+                ),
             )
             * active.long()
         )
@@ -350,10 +452,11 @@ class BoussinesqSolver:
         plan: tuple[Tensor, ...],
         previous_dt: Tensor,
         remaining: Tensor,
-        max_velocity: Tensor,
+        measures: tuple[Tensor, ...],
         bottom_offset: Tensor,
         top_offset: Tensor,
         inverses: tuple[Tensor, ...],
+        bounds: Tensor,
         masked: bool,
     ) -> tuple:
         """Take the planned step where time remains, and plan the next one; pure function.
@@ -361,12 +464,14 @@ class BoussinesqSolver:
         Planning the next step here, from the new flow, saves a second compiled call per step.
 
         :param masked: some environment may have reached the end (``False`` when every one is known to run).
-        :return: fields, history, previous_dt, remaining, max_velocity, the next plan (see :meth:`_plan_step`)
-            and the flags ``(any time left, time left everywhere, any failure of the next plan, any re-planned)``.
+        :return: fields, history, previous_dt, remaining, the flow's measures (:meth:`_flow_measures`), the next
+            plan (see :meth:`_plan_step`) and the flags ``(any time left, time left everywhere, any failure of the
+            next plan, any re-planned)``.
         """
         active, dt, step_dt, ratio = plan[:4]
         out = self._step(*fields, *history, step_dt, ratio, bottom_offset, top_offset, inverses)
-        new_fields, new_history, new_max_velocity = out[:4], out[4:7], out[7]
+        new_fields, new_history = out[:4], out[4:7]
+        new_measures = self._flow_measures(*new_fields[:3])
 
         def keep_finished(new: Tensor, old: Tensor) -> Tensor:
             if not masked:  # every environment is still running: skip a pass over every field
@@ -375,13 +480,13 @@ class BoussinesqSolver:
 
         new_fields = tuple(keep_finished(n, o) for n, o in zip(new_fields, fields, strict=True))
         new_history = tuple(keep_finished(n, o) for n, o in zip(new_history, history, strict=True))
+        new_measures = tuple(keep_finished(n, o) for n, o in zip(new_measures, measures, strict=True))
         new_previous_dt = torch.where(active, dt, previous_dt)
         new_remaining = remaining - torch.where(active, dt, torch.zeros_like(dt))
-        new_max_velocity = keep_finished(new_max_velocity, max_velocity)
-        next_plan, plan_flags = self._plan_step(new_previous_dt, new_remaining, new_max_velocity, dt)
+        next_plan, plan_flags = self._plan_step(new_previous_dt, new_remaining, new_measures, dt, bounds)
         still_running = new_remaining > REMAINING_TOLERANCE
         flags = torch.cat((torch.stack((still_running.any(), still_running.all())), plan_flags))
-        return new_fields, new_history, new_previous_dt, new_remaining, new_max_velocity, next_plan, flags
+        return new_fields, new_history, new_previous_dt, new_remaining, new_measures, next_plan, flags
 
     def _controlled_step(
         self,
@@ -390,29 +495,56 @@ class BoussinesqSolver:
         plan: tuple[Tensor, ...],
         previous_dt: Tensor,
         remaining: Tensor,
-        max_velocity: Tensor,
+        measures: tuple[Tensor, ...],
         bottom_offset: Tensor,
         top_offset: Tensor,
         inverses: tuple[Tensor, ...],
+        bounds: Tensor,
         masked: bool,
     ) -> tuple:
         """One planned step; see :meth:`_masked_step`."""
         return self._physics_function(
-            fields, history, plan, previous_dt, remaining, max_velocity, bottom_offset, top_offset, inverses, masked
+            fields, history, plan, previous_dt, remaining, measures, bottom_offset, top_offset, inverses, bounds, masked
         )
 
-    def _initial_plan(self, *args: Tensor) -> tuple[tuple[Tensor, ...], Tensor]:
-        """The plan of an advance's first step; see :meth:`_plan_step`."""
+    def _first_plan(
+        self, fields: tuple[Tensor, ...], previous_dt: Tensor, remaining: Tensor, bounds: Tensor
+    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], Tensor]:
+        """The flow's measures and the plan of an advance's first step; pure function (see :meth:`_plan_step`)."""
+        measures = self._flow_measures(*fields[:3])
+        planned_dt = torch.full_like(remaining, math.inf)  # every environment plans its steps on the first
+        plan, flags = self._plan_step(previous_dt, remaining, measures, planned_dt, bounds)
+        return measures, plan, flags
+
+    def _initial_plan(self, *args: Tensor | tuple[Tensor, ...]) -> tuple:
+        """The plan of an advance's first step; see :meth:`_first_plan`."""
         return self._plan_function(*args)
+
+    def guard_bounds(self) -> Tensor:
+        """``(B, S, 2)``: the values beyond which a scalar counts as diverged in the next advance.
+
+        The maximum principle keeps a scalar of an advection-diffusion equation without sources within
+        :attr:`scalar_bounds` (its initial field and its Dirichlet wall values since the last reset), and the
+        central differences overshoot them by a little where a cell Peclet number exceeds 2: a scalar
+        beyond its bounds by more than ``BOUNDS_TOLERANCE`` of their span is a bad solution.
+        """
+        low, high = self.scalar_bounds[..., 0], self.scalar_bounds[..., 1]
+        span = high - low
+        magnitude = torch.maximum(low.abs(), high.abs()).nan_to_num(0.0, posinf=0.0)
+        slack = BOUNDS_TOLERANCE * span.nan_to_num(0.0, posinf=0.0) + 100 * torch.finfo(self.dtype).eps * magnitude
+        return torch.stack((low - slack, high + slack), dim=-1)
 
     def advance(self, duration: float) -> int:
         """Integrate every environment by ``duration`` time units with adaptive steps.
 
         Each environment plans equal steps to the end of the advance from its own flow and re-plans them
-        when its flow speeds up (see :class:`SchemeConfig`).
+        when its flow speeds up (see :class:`SchemeConfig` and :meth:`step_limits`).
 
-        On divergence the state is left as it was before the call and :class:`SimulationDiverged` names
-        the environments, their times and the cause.
+        The environments are checked after every step: a non-finite or excessive velocity, a collapsed step,
+        a Courant number beyond ``cfl_limit``, a fixed step beyond the stable one, or a scalar outside its
+        maximum-principle bounds (:meth:`guard_bounds`) is a divergence. On divergence the state is left as it
+        was before the call and :class:`SimulationDiverged` names the environments, their times, the cause
+        and, for a scalar out of bounds, the field.
 
         :return: the number of steps taken (the largest over the batch).
         """
@@ -420,44 +552,42 @@ class BoussinesqSolver:
             raise ValueError(f"duration must be positive and finite, got {duration}")
         start = self.state
         bottom_offset, top_offset = self._ghost_offsets()
+        bounds = self.guard_bounds()
         fields = (start.u, start.v, start.scalars, start.pressure)
         with_history = start.with_history()
         history = (with_history.explicit_u, with_history.explicit_v, with_history.explicit_scalars)
         previous_dt = with_history.previous_dt
         remaining = torch.full_like(start.time, float(duration))
-        max_velocity = self.max_velocity()
-        planned_dt = torch.full_like(remaining, math.inf)  # every environment plans its steps on the first
-        plan, plan_flags = self._call_compiled(self._initial_plan, previous_dt, remaining, max_velocity, planned_dt)
+        measures, plan, plan_flags = self._call_compiled(self._initial_plan, fields, previous_dt, remaining, bounds)
         failed, any_replan = plan_flags.tolist()
         inverses: tuple[Tensor, ...] = ()
         steps = 0
         all_running = True
         while True:
             if failed:
-                bad = plan[4] > 0
-                raise self._diverged(bad, FAILURES[int(plan[4][bad][0])], duration - remaining)
+                raise self._diverged(plan[4], duration - remaining)
             if any_replan:
                 inverses = self._implicit_inverses(plan[1], plan[5], inverses)
-            fields, history, previous_dt, remaining, max_velocity, plan, flags = self._call_compiled(
+            fields, history, previous_dt, remaining, measures, plan, flags = self._call_compiled(
                 self._controlled_step,
                 fields,
                 history,
                 plan,
                 previous_dt,
                 remaining,
-                max_velocity,
+                measures,
                 bottom_offset,
                 top_offset,
                 inverses,
+                bounds,
                 not all_running,
             )
             steps += 1
             time_left, all_running, failed, any_replan = flags.tolist()
             if not time_left:
                 break
-        scalars_finite = torch.isfinite(fields[2]).flatten(1).all(-1)
-        if not bool(scalars_finite.all()):
-            raise self._diverged(~scalars_finite, "non-finite scalar field", torch.full_like(remaining, duration))
+        if failed:  # the checks of the last step's flow
+            raise self._diverged(plan[4], duration - remaining)
         self.state = FlowState(
             *fields, start.bottom_temperature, start.time + duration, *history, previous_dt=previous_dt.clone()
         )
@@ -471,18 +601,36 @@ class BoussinesqSolver:
             if not self.compiled:
                 raise
             warnings.warn(f"torch.compile failed, the solver runs eagerly: {error!r}", stacklevel=3)
-            self._plan_function, self._physics_function = self._plan_step, self._masked_step
+            self._plan_function, self._physics_function = self._first_plan, self._masked_step
             self.compiled = False
             return function(*args)
 
-    def _diverged(self, bad: Tensor, reason: str, elapsed: Tensor) -> SimulationDiverged:
-        indices = torch.nonzero(bad).flatten().tolist()
+    def _diverged(self, failure: Tensor, elapsed: Tensor) -> SimulationDiverged:
+        """The exception for the environments with a non-zero ``failure`` code, ``elapsed`` into the advance."""
+        indices = torch.nonzero(failure > 0).flatten().tolist()
+        codes = failure[indices].tolist()
         times = (self.state.time + elapsed)[indices].tolist()
-        return SimulationDiverged(indices, times, reason)
+        names = [spec.name for spec in self.config.scalars]
+        fields = [names[code - BOUNDS_FAILURE] if code >= BOUNDS_FAILURE else None for code in codes]
+        reasons = dict.fromkeys(FAILURES[min(code, BOUNDS_FAILURE)] for code in codes)
+        return SimulationDiverged(indices, times, "; ".join(reasons), fields)
 
 
 REMAINING_TOLERANCE = 1e-9  # time units; below this an advance has reached its end
 # a planned step is kept while the flow speeds up by up to this fraction (the Courant number may exceed the
 # target by as much), so that the Crank-Nicolson inverses are re-formed rarely
 CFL_DRIFT = 0.1
-FAILURES = {1: "non-finite or excessive velocity", 2: "time step collapsed", 3: "Courant number beyond limit"}
+# a step is planned this fraction below the stable step, so that it is kept while the flow speeds up a little
+STABILITY_HEADROOM = 0.01
+STABILITY_BINS = 16  # bins of |u| in which the cells' velocities are gathered for the stable step
+BOUNDS_FAILURE = 5  # failure code of scalar 0 outside its bounds; scalar k is BOUNDS_FAILURE + k
+FAILURES = {
+    1: "non-finite or excessive velocity",
+    2: "time step collapsed",
+    3: "Courant number beyond limit",
+    4: "fixed step beyond the stable step",
+    BOUNDS_FAILURE: "scalar outside its maximum-principle bounds",
+}
+# a scalar may overshoot its bounds by this fraction of their span before it counts as diverged (see
+# BoussinesqSolver.guard_bounds); set from the overshoots measured on clean runs (benchmarks/solver_stability.py)
+BOUNDS_TOLERANCE = 0.05

@@ -5,14 +5,19 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from sb3_convection.physics.config import RBCConfig
+from sb3_convection.physics.grid import cell_centres_x, cell_centres_y, face_positions_x, face_positions_y
 
 Tensor = torch.Tensor
+# a field given to FlowState.from_fields: a callable of (x, y) tensors, or values at the field's positions
+FieldSpec = Callable[[Tensor, Tensor], Any] | Tensor | np.ndarray | float
 
 STATE_FORMAT = "sb3_convection.flow_state"
 STATE_VERSION = 1
@@ -23,14 +28,23 @@ class SimulationDiverged(RuntimeError):
 
     :param env_indices: the environments of the batch that diverged.
     :param times: their simulated times when it was detected.
-    :param reason: what was detected (non-finite field, velocity or Courant number beyond its limit).
+    :param reason: what was detected (non-finite or excessive velocity, Courant number beyond its limit, a
+        scalar outside its maximum-principle bounds, ...).
+    :param fields: per environment, the name of the scalar found outside its bounds (``None`` for the other
+        causes); ``None`` for none at all.
     """
 
-    def __init__(self, env_indices: list[int], times: list[float], reason: str) -> None:
+    def __init__(
+        self, env_indices: list[int], times: list[float], reason: str, fields: list[str | None] | None = None
+    ) -> None:
         self.env_indices = env_indices
         self.times = times
         self.reason = reason
-        where = ", ".join(f"env {i} at t={t:.4f}" for i, t in zip(env_indices, times, strict=True))
+        self.fields = fields if fields is not None else [None] * len(env_indices)
+        where = ", ".join(
+            f"env {i} at t={t:.4f}" + ("" if field is None else f" (field {field})")
+            for i, t, field in zip(env_indices, times, self.fields, strict=True)
+        )
         super().__init__(f"simulation diverged ({reason}): {where}")
 
 
@@ -60,6 +74,89 @@ class FlowState:
     explicit_v: Tensor | None = None
     explicit_scalars: Tensor | None = None
     previous_dt: Tensor | None = None
+
+    @classmethod
+    def from_fields(
+        cls,
+        config: RBCConfig,
+        T: FieldSpec | None = None,
+        u: FieldSpec | None = None,
+        v: FieldSpec | None = None,
+        scalars: dict[str, FieldSpec] | None = None,
+        bottom_temperature: Callable[[Tensor], Any] | Tensor | np.ndarray | float | None = None,
+        batch_size: int | None = None,
+    ) -> FlowState:
+        """A state (float64, at rest in time, no history) from the user's own fields.
+
+        Each field is a callable of ``(x, y)`` (float64 tensors, broadcast to the field's grid, see
+        :mod:`sb3_convection.physics.grid`), or its values at the field's own positions, one environment
+        ``(rows, nx)`` or several ``(B, rows, nx)``, or a constant:
+
+        * ``T`` and the other ``scalars`` at the cell centres ``(cell_centres_x, cell_centres_y)``, ``(ny, nx)``;
+        * ``u`` at the vertical faces ``(face_positions_x, cell_centres_y)``, ``(ny, nx)``;
+        * ``v`` at the horizontal faces ``(cell_centres_x, face_positions_y)``, ``(ny + 1, nx)``; rows 0 and
+          ``ny`` are the walls, where ``v`` must be zero (a callable's wall values are set to zero);
+        * ``bottom_temperature`` a callable of ``x`` or values at ``cell_centres_x``, ``(nx,)`` or ``(B, nx)``.
+
+        Missing fields are the conduction state's (linear ``T`` between the walls, zero for another scalar
+        without two Dirichlet walls, fluid at rest, ``T_H`` at the bottom). The velocity need not be
+        divergence-free: the first step's projection removes its divergent part.
+
+        :param config: the grid and walls.
+        :param T: the temperature (scalar 0).
+        :param u: the x-velocity.
+        :param v: the y-velocity.
+        :param scalars: the other scalars of ``config``, by name.
+        :param bottom_temperature: the bottom-wall temperature ``T_H + dT(x)``.
+        :param batch_size: environments; by default the largest batch of the given arrays (others are repeated).
+        """
+        names = [spec.name for spec in config.scalars]
+        given = dict(scalars or {})
+        unknown = sorted(set(given) - set(names[1:]))
+        if unknown:
+            raise ValueError(f"unknown scalar(s) {unknown}: the config's other scalars are {names[1:]}")
+        if T is not None:
+            given[names[0]] = T
+        xc, yc, xf, yf = cell_centres_x(config), cell_centres_y(config), face_positions_x(config), face_positions_y(config)
+        fields = {name: _field_values(name, spec, xc, yc) for name, spec in given.items()}
+        if u is not None:
+            fields["u"] = _field_values("u", u, xf, yc)
+        if v is not None:
+            fields["v"] = _field_values("v", v, xc, yf).clone()
+            if callable(v):
+                fields["v"][:, [0, -1]] = 0.0
+            elif fields["v"][:, [0, -1]].abs().max() > 0:
+                raise ValueError("v must be zero at the walls (rows 0 and ny of the (ny + 1, nx) array)")
+        if bottom_temperature is not None:
+            wall = bottom_temperature(xc) if callable(bottom_temperature) else bottom_temperature
+            fields["bottom_temperature"] = _field_values("bottom_temperature", wall, xc, yc[:1])[:, 0]
+        sizes = {len(field) for field in fields.values()} - {1}
+        if len(sizes) > 1 or (batch_size is not None and sizes and sizes != {batch_size}):
+            raise ValueError(f"the fields hold different numbers of environments: {sorted(sizes)}")
+        batch = batch_size or (sizes.pop() if sizes else 1)
+        ny, nx = config.ny, config.nx
+        # the conduction state: linear profiles between Dirichlet walls, which the discrete equations keep exactly
+        # (their ghost values extrapolate them)
+        fraction = (yc + 0.5 * config.ly) / config.ly  # 0 at the bottom wall, 1 at the top
+        scalar_fields = torch.zeros(batch, len(names), ny, nx, dtype=torch.float64)
+        for index, spec in enumerate(config.scalars):
+            if spec.bottom.kind == "dirichlet" and spec.top.kind == "dirichlet":
+                scalar_fields[:, index] = (spec.bottom.value + (spec.top.value - spec.bottom.value) * fraction)[:, None]
+            if spec.name in fields:
+                scalar_fields[:, index] = fields[spec.name]
+        zeros = torch.zeros(batch, ny, nx, dtype=torch.float64)
+
+        def field_or(name: str, default: Tensor) -> Tensor:
+            return fields[name].expand(batch, *default.shape[1:]).clone() if name in fields else default
+
+        return cls(
+            u=field_or("u", zeros.clone()),
+            v=field_or("v", torch.zeros(batch, ny + 1, nx, dtype=torch.float64)),
+            scalars=scalar_fields,
+            pressure=zeros,
+            bottom_temperature=field_or("bottom_temperature", torch.full((batch, nx), config.t_bottom, dtype=torch.float64)),
+            time=torch.zeros(batch, dtype=torch.float64),
+        )
 
     @property
     def batch_size(self) -> int:
@@ -156,6 +253,25 @@ class FlowState:
         state = cls(**payload["tensors"])
         state.check_shapes(stored)
         return state, stored
+
+
+def _field_values(name: str, spec: FieldSpec, x: Tensor, y: Tensor) -> Tensor:
+    """``(B, len(y), len(x))`` float64 values of a field given as in :meth:`FlowState.from_fields` at ``(x, y)``."""
+    shape = (len(y), len(x))
+    if callable(spec):
+        field = torch.as_tensor(spec(x[None, :], y[:, None]), dtype=torch.float64)
+    else:
+        field = torch.as_tensor(spec, dtype=torch.float64)
+        if name == "bottom_temperature" and field.dim() in (1, 2):  # (nx,) or (B, nx): one row
+            field = field.unsqueeze(-2)
+    if field.dim() <= 2:
+        field = field.expand(shape)[None]
+    if field.dim() != 3 or tuple(field.shape[1:]) != shape:
+        expected = (shape[1],) if name == "bottom_temperature" else shape
+        raise ValueError(f"field {name!r} must have shape {expected} or (B, *{expected}), got {tuple(field.shape)}")
+    if not torch.isfinite(field).all():
+        raise ValueError(f"field {name!r} contains NaN or infinite values")
+    return field
 
 
 def configs_match(first: RBCConfig, second: RBCConfig) -> bool:
