@@ -3,14 +3,16 @@
     python benchmarks/solver_stability.py [--quick] [--threads 1] [--output PATH]
 
 Regimes: Ra = 1e4, 3e4 and 1e5 (on the half-height) at Pr = 0.71 and 7; grids 48x32, 96x64, 192x128 and
-384x256. Per regime and grid one compiled float32 batch (default scheme ``ab2cn``) of three environments runs:
+384x256. Per regime and grid one float32 batch (default scheme ``ab2cn``; compiled for the long 192x128 run
+only, where the compilation pays) of three environments runs:
 environment 0 uncontrolled, environments 1 and 2 under random actions at the amplitude cap (uniform
 ``[-1, 1]`` per segment, ``WallActuation(nx, 10)``: zero mean, cap 0.75, a fresh draw every 1.5 time units).
-Horizons (time units), sized for about half an hour on one thread: 48x32 and 96x64 200 from a perturbed
-4-roll conduction state; 192x128 300 at Ra = 1e4, Pr = 0.71 from the same start (the case that went
-unstable at the former default) and 50 for the others from the 96x64 run's uncontrolled end state,
-interpolated; 384x256 10 from the 192x128 end state, interpolated (a short check: the transient of the
-interpolation, not a steady state).
+Horizons (time units), sized for about half an hour on one idle thread: 48x32 and 96x64 100, from the
+shipped steady state at Ra = 1e4, Pr = 0.71 and from a perturbed 4-roll conduction state otherwise;
+192x128 300 at Ra = 1e4, Pr = 0.71 from the perturbed conduction state (the case that went unstable at the
+former default) and 20 for the others from the 96x64 run's uncontrolled end state, interpolated; 384x256
+3 from the 192x128 end state, interpolated (a short check: the transient of the interpolation, not a
+steady state). ``--workers N`` runs the regimes in N processes of one thread each.
 
 Recorded per environment, every step (through the solver's own flow measures) or every action:
 
@@ -35,7 +37,9 @@ turns sample by sample (15 time units of random actions each), medians.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
+import multiprocessing
 import platform
 import statistics
 import time
@@ -73,6 +77,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--quick", action="store_true", help="a tenth of every horizon and fewer cost samples")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random actions")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--workers", type=int, default=1, help="processes that run the regimes (one thread each)")
     parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "solver_stability.json")
     return parser.parse_args()
 
@@ -157,10 +162,10 @@ def prolong(state: FlowState, coarse: RBCConfig, fine: RBCConfig) -> FlowState:
     )
 
 
-def run_case(config: RBCConfig, start: FlowState, duration: float, seed: int) -> tuple[dict, FlowState]:
+def run_case(config: RBCConfig, start: FlowState, duration: float, seed: int, compile_step: bool) -> tuple[dict, FlowState]:
     """One batch of ``N_ENVS`` environments from ``start``; the figures and the uncontrolled end state."""
     actuation = WallActuation(config.nx, N_SEGMENTS)
-    solver = InstrumentedSolver(config, N_ENVS, dtype=torch.float32, compile=True, state=start)
+    solver = InstrumentedSolver(config, N_ENVS, dtype=torch.float32, compile=compile_step, state=start)
     solver.reset_records()
     generator = torch.Generator().manual_seed(seed)
     controlled = torch.arange(N_ENVS) > 0
@@ -232,32 +237,38 @@ def run_case(config: RBCConfig, start: FlowState, duration: float, seed: int) ->
     return figures, end
 
 
-def stability_runs(quick: bool, seed: int) -> dict[str, dict]:
-    """Every regime and grid (see the module docstring)."""
+def regime_runs(regime: tuple[float, float], quick: bool, seed: int, threads: int) -> dict[str, dict]:
+    """Every grid of one ``(Ra, Pr)`` regime (see the module docstring)."""
+    torch.set_num_threads(threads)
+    # every grid is a graph of its own (two, with the masked end of an advance), more than dynamo's default of 8
+    torch._dynamo.config.recompile_limit = 4 * len(GRIDS) + 8
+    ra, pr = regime
     scale = 0.1 if quick else 1.0
     results: dict[str, dict] = {}
-    for ra, pr in REGIMES:
-        previous: tuple[RBCConfig, FlowState] | None = None
-        for nx, ny in GRIDS:
-            config = RBCConfig(nx=nx, ny=ny, ra=ra, pr=pr)
-            if nx <= 96 or (nx == 192 and ra == 1e4 and pr == 0.71):
-                duration = 300.0 if nx == 192 else 200.0
-                start, origin = perturbed_conduction_state(config), "perturbed conduction"
-            else:
-                start, duration = prolong(previous[1], previous[0], config), 50.0 if nx == 192 else 10.0
-                origin = f"{previous[0].nx}x{previous[0].ny} end state"
-            duration *= scale
-            print(f"Ra {ra:g}, Pr {pr:g}, {nx}x{ny}: {duration:g} time units from {origin} ...", flush=True)
-            figures, end = run_case(config, start, duration, seed)
-            figures["start"] = origin
-            results[f"ra{ra:g}_pr{pr:g}_{nx}x{ny}"] = {"ra": ra, "pr": pr, "nx": nx, "ny": ny, **figures}
-            print(
-                f"  {figures['steps_per_time_unit']:.1f} steps/tu, {len(figures['divergences'])} divergences, "
-                f"{figures['seconds']:.0f} s",
-                flush=True,
-            )
-            if nx == 96 or nx == 192:
-                previous = (config, end)
+    previous: tuple[RBCConfig, FlowState] | None = None
+    for nx, ny in GRIDS:
+        config = RBCConfig(nx=nx, ny=ny, ra=ra, pr=pr)
+        paper_regime = ra == 1e4 and pr == 0.71
+        if nx <= 96 and paper_regime:
+            start, duration, origin = load_baseline(config), 100.0, "shipped steady state"
+        elif nx <= 96 or (nx == 192 and paper_regime):
+            duration = 300.0 if nx == 192 else 100.0
+            start, origin = perturbed_conduction_state(config), "perturbed conduction"
+        else:
+            start, duration = prolong(previous[1], previous[0], config), 20.0 if nx == 192 else 3.0
+            origin = f"{previous[0].nx}x{previous[0].ny} end state"
+        duration *= scale
+        figures, end = run_case(config, start, duration, seed, compile_step=nx == 192 and duration > 100)
+        figures["start"] = origin
+        results[f"ra{ra:g}_pr{pr:g}_{nx}x{ny}"] = {"ra": ra, "pr": pr, "nx": nx, "ny": ny, **figures}
+        print(
+            f"Ra {ra:g}, Pr {pr:g}, {nx}x{ny}: {duration:g} time units from {origin}, "
+            f"{figures['steps_per_time_unit']:.1f} steps/tu, {len(figures['divergences'])} divergences, "
+            f"{figures['seconds']:.0f} s",
+            flush=True,
+        )
+        if nx in (96, 192):
+            previous = (config, end)
     return results
 
 
@@ -350,10 +361,13 @@ def markdown(summary: dict) -> str:
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
-    # every grid and regime is a graph of its own (two, with the masked end of an advance), more than dynamo's
-    # default of 8 per function
-    torch._dynamo.config.recompile_limit = 4 * len(GRIDS) * len(REGIMES) + 8
-    cases = stability_runs(args.quick, args.seed)
+    run = functools.partial(regime_runs, quick=args.quick, seed=args.seed, threads=args.threads)
+    if args.workers > 1:
+        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+            parts = pool.map(run, REGIMES, chunksize=1)
+    else:
+        parts = [run(regime) for regime in REGIMES]
+    cases = {key: case for part in parts for key, case in part.items()}
     cost = cost_comparison(args.quick, args.seed)
     summary = {
         "device_name": platform.processor() or platform.machine(),

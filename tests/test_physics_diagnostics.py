@@ -11,11 +11,17 @@ from sb3_convection.physics.diagnostics import (
     kinetic_energy,
     local_nusselt,
     nusselt,
+    nusselt_bottom,
+    nusselt_depth,
+    nusselt_top,
+    nusselt_volume,
     roll_count,
     segment_weights,
     wall_nusselt_profiles,
 )
+from sb3_convection.physics.grid import cell_centres_x
 from sb3_convection.physics.initial_conditions import conduction_state
+from sb3_convection.physics.solver import BoussinesqSolver
 
 
 def test_segment_weights_are_exact_overlaps():
@@ -44,10 +50,36 @@ def test_local_nusselt_of_conduction_and_of_a_heated_segment():
 def test_paper_nusselt_uses_the_actuated_wall_temperature():
     config = RBCConfig()
     state = conduction_state(config)
-    state.bottom_temperature += 0.2 * torch.sin(torch.arange(config.nx, dtype=torch.float64) * config.dx)  # zero mean
+    state.bottom_temperature += 0.2 * torch.sin(cell_centres_x(config))  # zero mean
     bottom, _ = wall_nusselt_profiles(state, config)
     assert not torch.allclose(bottom, torch.full_like(bottom, 0.5))
     assert nusselt(state, config).item() == pytest.approx(0.5, abs=1e-12)
+
+
+def test_wall_and_volume_nusselt_numbers_of_conduction():
+    config = RBCConfig()
+    state = conduction_state(config, 2)
+    for function in (nusselt, nusselt_bottom, nusselt_top, nusselt_volume):
+        assert function(state, config).tolist() == pytest.approx([0.5, 0.5], abs=1e-12)
+    assert nusselt_depth(state, config).tolist() == pytest.approx([1.0, 1.0], abs=1e-12)
+    # a bottom wall 0.1 hotter: the bottom gradient over half a cell rises, the top one is unchanged
+    state.bottom_temperature[1] += 0.1
+    assert nusselt_bottom(state, config)[1].item() == pytest.approx(0.5 + 0.1 / (0.5 * config.dy))
+    assert nusselt_top(state, config)[1].item() == pytest.approx(0.5)
+
+
+def test_the_volume_nusselt_number_is_the_wall_one_in_a_steady_state_and_not_in_a_transient():
+    config = RBCConfig()
+    steady = load_baseline(config)
+    wall = nusselt(steady, config).item()
+    assert nusselt_bottom(steady, config).item() == pytest.approx(wall, rel=1e-7)
+    assert nusselt_top(steady, config).item() == pytest.approx(wall, rel=1e-7)
+    assert nusselt_volume(steady, config).item() == pytest.approx(wall, rel=1e-7)
+    solver = BoussinesqSolver(config, 1, dtype=torch.float64, state=steady)
+    solver.set_bottom_temperature(config.t_bottom + 0.5 * torch.sin(cell_centres_x(config)))
+    solver.advance(1.0)  # the heat stored in the fluid changes: the three differ
+    bottom, top, volume = (f(solver.state, config).item() for f in (nusselt_bottom, nusselt_top, nusselt_volume))
+    assert abs(bottom - top) > 1e-3 and min(bottom, top) < volume < max(bottom, top)
 
 
 def test_kinetic_energy_of_a_uniform_stream():
@@ -62,7 +94,7 @@ def test_roll_count():
     assert roll_count(load_baseline(config)).tolist() == [4]
     state = conduction_state(config, 2)
     assert roll_count(state).tolist() == [0, 0]
-    x = (torch.arange(config.nx, dtype=torch.float64) + 0.5) * config.dx
+    x = cell_centres_x(config)
     state.v[0, config.ny // 2] = torch.sin(3 * x + 0.1)  # three periods: six rolls
     state.v[1, config.ny // 2] = torch.cos(x) + 0.01 * torch.sin(40 * x)  # noise near zero is not a roll
     assert roll_count(state).tolist() == [6, 2]

@@ -3,15 +3,25 @@
 import pytest
 import torch
 
-from sb3_convection.physics.baseline import load_baseline, spin_up
+from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
-from sb3_convection.physics.diagnostics import kinetic_energy, max_divergence, nusselt, nusselt_depth, roll_count
+from sb3_convection.physics.diagnostics import (
+    kinetic_energy,
+    max_divergence,
+    nusselt,
+    nusselt_bottom,
+    nusselt_depth,
+    nusselt_top,
+    roll_count,
+)
+from sb3_convection.physics.grid import cell_centres_x
 from sb3_convection.physics.initial_conditions import conduction_state, perturbed_conduction_state
 from sb3_convection.physics.solver import BoussinesqSolver
 
 SCHEMES = ["ab2cn", "paper"]
 FD_NU_96x64 = 4.9724  # staggered 2nd-order finite differences (DESIGN.md, independent reference solver)
 FD_NU_192x128 = 4.9422
+NU_192x128 = 4.94216  # this solver's converged 192x128 value (README), at smaller steps than the default
 SPECTRAL_NU = 4.93211
 
 
@@ -81,13 +91,24 @@ def test_spin_up_reaches_the_four_roll_state(scheme):
 
 
 @pytest.mark.slow
-def test_grid_convergence_to_the_spectral_nusselt_number():
+def test_the_192x128_four_roll_state_at_the_default_settings(fine_baseline):
+    # the former default limit grew a grid-scale mode on this grid and split the walls by 1.6e-4
+    config = RBCConfig(nx=192, ny=128)
+    bottom, top = nusselt_bottom(fine_baseline, config).item(), nusselt_top(fine_baseline, config).item()
+    assert abs(bottom - top) < 1e-5
+    assert nusselt_depth(fine_baseline, config).item() == pytest.approx(NU_192x128, abs=2e-4)
+    assert nusselt_depth(fine_baseline, config).item() == pytest.approx(FD_NU_192x128, rel=1e-4)
+    assert roll_count(fine_baseline).tolist() == [4]
+    assert 1.0 <= fine_baseline.temperature.min() and fine_baseline.temperature.max() <= 2.0
+
+
+@pytest.mark.slow
+def test_grid_convergence_to_the_spectral_nusselt_number(fine_baseline):
     coarse, fine = RBCConfig(), RBCConfig(nx=192, ny=128)
     nu_coarse = nusselt_depth(load_baseline(coarse), coarse).item()
-    nu_fine = nusselt_depth(spin_up(fine, 200.0), fine).item()
-    assert nu_fine == pytest.approx(FD_NU_192x128, rel=1e-3)
+    nu_fine = nusselt_depth(fine_baseline, fine).item()
     richardson = (4 * nu_fine - nu_coarse) / 3  # second order: the error falls by 4 per halving of h
-    assert richardson == pytest.approx(SPECTRAL_NU, rel=1e-3)
+    assert richardson == pytest.approx(SPECTRAL_NU, abs=1e-4)
 
 
 def test_environments_of_a_batch_are_independent(small_config):
@@ -95,7 +116,7 @@ def test_environments_of_a_batch_are_independent(small_config):
     base = load_baseline(config)
     alone = BoussinesqSolver(config, 1, dtype=torch.float64, state=base)
     batch = BoussinesqSolver(config, 3, dtype=torch.float64, state=base)
-    x = torch.arange(config.nx, dtype=torch.float64) * config.dx
+    x = cell_centres_x(config)
     profiles = torch.stack([torch.full_like(x, 2.0), 2.0 + 0.7 * torch.sin(x), 2.0 - 0.7 * torch.cos(3 * x)])
     for _ in range(4):  # the other environments speed up and take other steps; env 0 must not notice
         batch.set_bottom_temperature(profiles)
@@ -122,7 +143,7 @@ def test_compiled_step_matches_eager(small_config):
     state = load_baseline(config)
     eager = BoussinesqSolver(config, 2, dtype=torch.float32, state=state)
     compiled = BoussinesqSolver(config, 2, dtype=torch.float32, state=state, compile=True)
-    profile = 2.0 + 0.5 * torch.sin(torch.arange(config.nx) * config.dx).expand(2, -1)
+    profile = 2.0 + 0.5 * torch.sin(cell_centres_x(config, torch.float32)).expand(2, -1)
     for solver in (eager, compiled):
         solver.set_bottom_temperature(profile)
         solver.advance(1.5)
@@ -141,7 +162,7 @@ def test_resetting_one_environment_leaves_the_others(small_config):
     config = small_config
     base = load_baseline(config)
     batch = BoussinesqSolver(config, 2, dtype=torch.float64, state=base)
-    profile = 2.0 + 0.5 * torch.sin(torch.arange(config.nx, dtype=torch.float64) * config.dx)
+    profile = 2.0 + 0.5 * torch.sin(cell_centres_x(config))
     batch.set_bottom_temperature(profile.expand(2, -1))
     batch.advance(3.0)
     untouched = batch.state.scalars[0].clone()

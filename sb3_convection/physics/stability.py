@@ -48,7 +48,8 @@ Tensor = torch.Tensor
 STABLE_MODULUS = 1.0 + 1e-12
 TABLE_WAVENUMBERS = 33  # theta nodes per direction of the table's analysis, 0 to pi
 # table nodes in log10 of the cell Peclet numbers; below the first node the first is used (advection
-# is negligible there and the limit is flat), above the last the table extrapolates its power law
+# is negligible there and the limit is flat), above the last the table extrapolates its power law (a
+# cell Peclet number of 1e6 is far beyond what centred differences resolve)
 TABLE_LOG_PECLET = np.linspace(-2.0, 6.0, 33)
 # the step the table gives is this fraction of the interpolated one: it covers the interpolation between
 # nodes and wavenumbers between the analysis nodes (checked against finer analyses in the tests)

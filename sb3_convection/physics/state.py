@@ -264,11 +264,15 @@ def _field_values(name: str, spec: FieldSpec, x: Tensor, y: Tensor) -> Tensor:
         field = torch.as_tensor(spec, dtype=torch.float64)
         if name == "bottom_temperature" and field.dim() in (1, 2):  # (nx,) or (B, nx): one row
             field = field.unsqueeze(-2)
-    if field.dim() <= 2:
-        field = field.expand(shape)[None]
+    expected = (shape[1],) if name == "bottom_temperature" else shape
+    wrong_shape = ValueError(f"field {name!r} must have shape {expected} or (B, *{expected}), got {tuple(field.shape)}")
+    if field.dim() <= 2:  # one environment, or a constant or a callable's result that broadcasts to one
+        try:
+            field = field.expand(shape)[None]
+        except RuntimeError:
+            raise wrong_shape from None
     if field.dim() != 3 or tuple(field.shape[1:]) != shape:
-        expected = (shape[1],) if name == "bottom_temperature" else shape
-        raise ValueError(f"field {name!r} must have shape {expected} or (B, *{expected}), got {tuple(field.shape)}")
+        raise wrong_shape
     if not torch.isfinite(field).all():
         raise ValueError(f"field {name!r} contains NaN or infinite values")
     return field
