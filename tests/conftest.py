@@ -1,3 +1,6 @@
+import os
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -19,8 +22,12 @@ def small_config() -> RBCConfig:
 
 @pytest.fixture(scope="session")
 def baseline_cache(tmp_path_factory):
-    """A cache of spun-up baselines shared by the session's tests (``SB3_CONVECTION_CACHE`` points to it)."""
-    path = tmp_path_factory.mktemp("baselines")
+    """A cache of spun-up baselines shared by the session's tests (``SB3_CONVECTION_CACHE`` points to it).
+
+    A fresh one per session, unless ``SB3_CONVECTION_TEST_CACHE`` names a folder to keep spin-ups in across runs.
+    """
+    kept = os.environ.get("SB3_CONVECTION_TEST_CACHE")
+    path = Path(kept) if kept else tmp_path_factory.mktemp("baselines")
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("SB3_CONVECTION_CACHE", str(path))
         yield path

@@ -137,7 +137,9 @@ class ConvectionBatch:
     def step(self, actions: np.ndarray | Tensor) -> BatchStep:
         """Apply one action per segment and environment, ``(B, N)``, for ``task.action_duration``.
 
-        Actions are clipped to [-1, 1]. An environment whose simulation diverges keeps its last valid
+        Actions are clipped to [-1, 1]. An environment whose simulation diverges (any
+        :class:`~sb3_convection.physics.SimulationDiverged`: a velocity blowing up, or a temperature outside
+        its maximum-principle bounds, the sign of a bad solution before it explodes) keeps its last valid
         observation and Nusselt numbers, is truncated and reported in ``diverged``; the others are
         unaffected (their step is recomputed from the same state).
         """

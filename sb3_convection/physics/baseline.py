@@ -62,8 +62,10 @@ def cache_directory() -> Path:
 def cached_baseline(config: RBCConfig, n_rolls: int = 4) -> FlowState:
     """The shipped baseline of ``config``, else one spun up earlier, else a new spin-up (then cached).
 
-    A spin-up takes about 250 time units of simulation: seconds on the small grid, a minute or two on
-    the paper's.
+    A spin-up takes 250 time units of simulation at the default scheme (float64): seconds on the small
+    grid, a minute or two on the paper's, several minutes at 192x128. Where the uncontrolled flow is
+    not steady (above about Ra = 2e4 on the paper's channel) the baseline is the flow at the end of the
+    spin-up, a snapshot of its settled oscillation.
     """
     shipped = baseline_path(config, n_rolls)
     if shipped.exists():
