@@ -632,5 +632,6 @@ FAILURES = {
     BOUNDS_FAILURE: "scalar outside its maximum-principle bounds",
 }
 # a scalar may overshoot its bounds by this fraction of their span before it counts as diverged (see
-# BoussinesqSolver.guard_bounds); set from the overshoots measured on clean runs (benchmarks/solver_stability.py)
+# BoussinesqSolver.guard_bounds): above the overshoots of resolved runs and below that of an under-resolved one
+# (benchmarks/solver_stability.py)
 BOUNDS_TOLERANCE = 0.05
