@@ -278,7 +278,7 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
         "fields_48x32.png",
     }
     assert "td3-mlp" in (output / "summary.md").read_text()
-    assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip"]
+    assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip", "running.json"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -352,3 +352,25 @@ def test_the_plan_measures_each_runs_cost(tmp_path, capsys):
     expected = 2 * cost.warmup_seconds_per_step + 38 * cost.learning_seconds_per_step + 6 * cost.warmup_seconds_per_step
     assert cost.trial_hours * 3600 == pytest.approx(expected)
     assert "total:" in capsys.readouterr().out
+
+
+def test_a_trial_folder_in_use_is_refused_and_a_stale_lock_taken_over(tmp_path):
+    import socket
+
+    from sb3_convection.experiments.study import trial_lock
+
+    folder = tmp_path / "trial"
+    folder.mkdir()
+    with trial_lock(folder):  # this process holds it: a second holder is refused, naming the process
+        with pytest.raises(RuntimeError, match=f"process {os.getpid()}"):
+            with trial_lock(folder):
+                pass
+    assert not (folder / "running.json").exists()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (folder / "running.json").write_text(json.dumps({"host": socket.gethostname(), "pid": int(dead.stdout)}))
+    with trial_lock(folder):  # a process that is gone: its lock is taken over
+        assert json.loads((folder / "running.json").read_text())["pid"] == os.getpid()
+    (folder / "running.json").write_text(json.dumps({"host": "another-node", "pid": 1}))
+    with pytest.raises(RuntimeError, match="another-node"):
+        with trial_lock(folder):
+            pass

@@ -57,7 +57,8 @@ import shutil
 import socket
 import subprocess
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -82,7 +83,7 @@ STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
 RUN_KEYS = ("name", "algo", "controller", "env", "config", "params", "env_kwargs", "seeds", "episodes", "evaluation")
 EVALUATION_KEYS = ("episode_length",)
 DEFAULT_EVALUATION = {"episode_length": 200}
-IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip")
+IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip", "running.json")
 
 
 @dataclass(frozen=True)
@@ -328,8 +329,11 @@ def run_trial(
     resume_from: Path | None = None,
     report: Callable[[dict[str, Any], Path | None], None] | None = None,
     device: str = "auto",
+    start_over: bool = False,
 ) -> dict[str, Any]:
     """Train one trial (or continue it from a checkpoint), evaluate it, write its files; return the evaluation.
+
+    The trial folder is locked meanwhile (:func:`trial_lock`): a second process given the same trial is refused.
 
     :param trial: the run and seed.
     :param output: the study's folder.
@@ -338,10 +342,70 @@ def run_trial(
     :param report: called with each episode's record (and ``None``) and after each checkpoint (with the
         last record and the checkpoint folder): the Ray Tune hook.
     :param device: torch device.
+    :param start_over: remove the trial's own checkpoint of an earlier attempt first.
     """
+    folder = trial_folder(output, trial)
+    folder.mkdir(parents=True, exist_ok=True)
+    with trial_lock(folder):
+        if start_over:
+            shutil.rmtree(trial_checkpoint(output, trial), ignore_errors=True)
+        return _train_and_evaluate(trial, output, checkpoint_every, resume_from, report, device)
+
+
+@contextmanager
+def trial_lock(folder: Path) -> Iterator[None]:
+    """Hold ``folder/running.json`` (host and process) while a trial runs there.
+
+    A lock whose process is gone from this host is taken over; one held by a live process, or by a process
+    of another host (a cluster's shared folder), raises a ``RuntimeError`` that names it and the file.
+    """
+    lock = folder / "running.json"
+    holder = {"host": socket.gethostname(), "pid": os.getpid()}
+    while True:
+        try:
+            descriptor = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            break
+        except FileExistsError:
+            try:
+                other = json.loads(lock.read_text() or "{}")
+            except (OSError, ValueError):
+                other = {}
+            if other.get("host") != holder["host"] or _process_alive(other.get("pid")):
+                raise RuntimeError(
+                    f"the trial in {folder} is being run by process {other.get('pid')} on {other.get('host')}; "
+                    f"if that process is gone, delete {lock}"
+                ) from None
+            lock.unlink(missing_ok=True)
+    with os.fdopen(descriptor, "w") as file:
+        json.dump(holder, file)
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _process_alive(pid: Any) -> bool:
+    if not isinstance(pid, int):
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _train_and_evaluate(
+    trial: TrialSpec,
+    output: Path,
+    checkpoint_every: int,
+    resume_from: Path | None,
+    report: Callable[[dict[str, Any], Path | None], None] | None,
+    device: str,
+) -> dict[str, Any]:
     torch.set_num_threads(1)
     run, folder = trial.run, trial_folder(output, trial)
-    folder.mkdir(parents=True, exist_ok=True)
     hyperparams = run.hyperparameters()
     record = {**trial.record(), "hyperparameters": hyperparams, "commit": code_commit()}
     _write_json(folder / "trial.json", {**record, "status": "training"})
@@ -583,8 +647,6 @@ def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, 
     from ray import tune
 
     trial = TrialSpec.from_dict(config["trial"])
-    if not resume:  # a trial that starts over leaves nothing of an earlier attempt behind
-        shutil.rmtree(trial_checkpoint(Path(output), trial), ignore_errors=True)
 
     def report(record: dict[str, Any], checkpoint_dir: Path | None) -> None:
         metrics = {key: record[key] for key in REPORTED if key in record}
@@ -597,8 +659,8 @@ def _tune_trainable(config: dict[str, Any], output: str, checkpoint_every: int, 
         # Ray's experiment state was lost (killed before its first snapshot, or another machine): the
         # trial's own checkpoint, written in the same moment as the one it reported, continues it
         evaluation = run_trial(trial, Path(output), checkpoint_every, own, report=report, device=device)
-    elif checkpoint is None:
-        evaluation = run_trial(trial, Path(output), checkpoint_every, report=report, device=device)
+    elif checkpoint is None:  # a trial that starts over leaves nothing of an earlier attempt behind
+        evaluation = run_trial(trial, Path(output), checkpoint_every, report=report, device=device, start_over=not resume)
     else:
         with checkpoint.as_directory() as folder:
             evaluation = run_trial(trial, Path(output), checkpoint_every, Path(folder), report=report, device=device)
