@@ -232,14 +232,18 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         "deterministic": not args.stochastic,
         **metrics,
     }
-    output = Path(args.output) if args.output else model_path.with_suffix(".evaluation.json")
+    write_evaluation(result, Path(args.output) if args.output else model_path.with_suffix(".evaluation.json"))
+    return result
+
+
+def write_evaluation(result: dict[str, Any], output: Path, note: str = "") -> None:
+    """Write an evaluation's metrics to ``output`` (JSON) and print their summary, with ``note`` after it."""
     output.parent.mkdir(parents=True, exist_ok=True)
     output.write_text(json.dumps(result, indent=1))
     print(
-        f"return {metrics['return']:.4f}, mean Nu {metrics['mean_nusselt']:.4f} (paper, H), "
-        f"final Nu {metrics['final_nusselt']:.4f}, mean Nu {metrics['mean_nusselt_depth']:.4f} (depth); wrote {output}"
+        f"return {result['return']:.4f}, mean Nu {result['mean_nusselt']:.4f} (paper, H), "
+        f"final Nu {result['final_nusselt']:.4f}, mean Nu {result['mean_nusselt_depth']:.4f} (depth){note}; wrote {output}"
     )
-    return result
 
 
 def evaluate_pretrained(args: argparse.Namespace) -> dict[str, Any]:
@@ -258,13 +262,8 @@ def evaluate_pretrained(args: argparse.Namespace) -> dict[str, Any]:
     metrics = evaluate_episodes(env, model, **episodes)
     env.close()
     result = {"pretrained": args.pretrained, "algo": card["algo"], "env": card["env"], "seed": args.seed, **metrics}
-    output = Path(args.output or f"{args.pretrained}.evaluation.json")
-    output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(json.dumps(result, indent=1))
-    print(
-        f"mean Nu {metrics['mean_nusselt']:.4f} (paper, H), final Nu {metrics['final_nusselt']:.4f}; "
-        f"the card's evaluation: mean Nu {card['evaluation']['nu_avg']:.4f}; wrote {output}"
-    )
+    note = f"; the card's evaluation: mean Nu {card['evaluation']['nu_avg']:.4f}"
+    write_evaluation(result, Path(args.output or f"{args.pretrained}.evaluation.json"), note)
     return result
 
 
