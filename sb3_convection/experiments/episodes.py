@@ -15,6 +15,7 @@ Every finished episode of every flow gives one record (:data:`EPISODE_FIELDS`):
 from __future__ import annotations
 
 import csv
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -174,7 +175,7 @@ class EpisodeCsv:
 
 
 def read_episodes(path: str | Path) -> list[dict[str, Any]]:
-    """The records of an episode CSV, with numbers as numbers."""
+    """The records of an episode CSV, with numbers as numbers (an empty measure, one not recorded, as NaN)."""
     with open(path, newline="") as file:
         rows = list(csv.DictReader(file))
     integers = ("episode", "flow", "env_steps", "gradient_steps", "rolls")
@@ -185,7 +186,7 @@ def read_episodes(path: str | Path) -> list[dict[str, Any]]:
             elif key in integers:
                 row[key] = int(row[key])
             else:
-                row[key] = float(row[key])
+                row[key] = float(row[key]) if row[key] != "" else math.nan
     return rows
 
 
