@@ -157,7 +157,9 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     row["value_return_mean_median"] = float(np.median([check["return_mean"] for check in checks])) if checks else None
     row["value_relative_bias_median"] = float(np.median([check["relative_bias"] for check in checks])) if checks else None
     for key in ("nu_late", "spatial_roughness", "temporal_jitter", "a_rms"):
-        values = [np.mean([r[key] for r in trial["episodes"][-LATE_TRAINING_EPISODES:]]) for trial in trained]
+        values = [
+            np.nanmean([r[key] for r in trial["episodes"][-LATE_TRAINING_EPISODES:]]) for trial in trained
+        ]  # NaN: not recorded
         row[f"late_{key}"] = float(np.median(values)) if values else None
     return row
 
