@@ -19,7 +19,7 @@ from sb3_convection.physics.initial_conditions import conduction_state, perturbe
 from sb3_convection.physics.solver import BoussinesqSolver
 
 SCHEMES = ["ab2cn", "paper"]
-FD_NU_96x64 = 4.9724  # staggered 2nd-order finite differences (DESIGN.md, independent reference solver)
+FD_NU_96x64 = 4.9724  # staggered 2nd-order finite differences, an independent reference solver (README, "Two Nusselt numbers")
 FD_NU_192x128 = 4.9422
 NU_192x128 = 4.94216  # this solver's converged 192x128 value (README), at smaller steps than the default
 SPECTRAL_NU = 4.93211

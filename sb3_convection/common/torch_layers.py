@@ -1,13 +1,13 @@
 """Feature extractors and the recurrent core for flow observations ``(C, H, W)``.
 
-The convolutional stack is the paper's (section 3.1, DESIGN.md section 4): four 3x3 convolutions with
+The convolutional stack is the paper's (section 3.1; the parameter counts of its Table 3): four 3x3 convolutions with
 stride 2 and padding 1, each followed by LeakyReLU, with 32, 64, 128 and 128 channels, which reduce the
 4 x 32 x 48 observation to 128 x 2 x 3 = 768 features. The extractors subclass SB3's
 ``BaseFeaturesExtractor``, so stock SB3 algorithms use them too::
 
     TD3("CnnPolicy", env, policy_kwargs={"features_extractor_class": FlowCnnExtractor})
 
-The multi-agent actor's extractor (:class:`LocalPatchExtractor`, DESIGN.md section 4) reads one agent's
+The multi-agent actor's extractor (:class:`LocalPatchExtractor`, with the parameter counts of the paper's Table 3) reads one agent's
 local patch: two ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` blocks with 16 and 32 channels, which
 reduce a 4 x 32 x 15 patch to 32 x 8 x 3 = 768 features.
 
