@@ -7,9 +7,9 @@ stride 2 and padding 1, each followed by LeakyReLU, with 32, 64, 128 and 128 cha
 
     TD3("CnnPolicy", env, policy_kwargs={"features_extractor_class": FlowCnnExtractor})
 
-The multi-agent actor's extractor (:class:`LocalPatchExtractor`, with the parameter counts of the paper's Table 3) reads one agent's
-local patch: two ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` blocks with 16 and 32 channels, which
-reduce a 4 x 32 x 15 patch to 32 x 8 x 3 = 768 features.
+The multi-agent actor's extractor (:class:`LocalPatchExtractor`, with the parameter counts of the paper's
+Table 3) reads one agent's local patch: two ``[Conv3x3 pad 1, GroupNorm, ReLU, MaxPool2]`` blocks with 16
+and 32 channels, which reduce a 4 x 32 x 15 patch to 32 x 8 x 3 = 768 features.
 
 Flow observations are float fields, not uint8 images: SB3 does not rescale them (its ``is_image_space``
 is false for float32), and nothing here does either.

@@ -1,7 +1,7 @@
 """Policies of :class:`~sb3_convection.maddpg.MADDPG`: one actor shared by all agents, a centralised critic.
 
-Actors (the paper's, with the parameter counts of its Table 3), applied to each agent's local patch on its own, so that an
-agent's action depends on nothing but its own observation (and, with the GRU, its own state):
+Actors (the paper's, with the parameter counts of its Table 3), applied to each agent's local patch on its
+own, so that an agent's action depends on nothing but its own observation (and, with the GRU, its own state):
 
 * ``CnnPolicy`` ("MADDPG, no GRU", 54,609 parameters on ``rbc_marl_v0``'s 4 x 32 x 15 patches):
   :class:`~sb3_convection.common.torch_layers.LocalPatchExtractor` (two ``[Conv3x3 pad 1, GroupNorm, ReLU,
