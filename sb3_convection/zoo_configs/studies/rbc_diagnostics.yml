@@ -29,6 +29,6 @@ runs:
      params: *decay100, seeds: [0], episodes: 50}
   # rewards ten times larger (m = 10 in eq. 11): the action losses weigh ten times less against the critic
   - {name: m10, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
-     params: *decay100, seeds: [0], episodes: 50}
+     params: *decay100, seeds: [0, 1], episodes: 50}
   - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
   - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
