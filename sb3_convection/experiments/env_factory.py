@@ -98,3 +98,9 @@ def episode_length(env: VecEnv) -> int:
 def agents_per_flow(env: VecEnv) -> int:
     """VecEnv rows per simulated flow: ``N`` for a multi-agent VecEnv (one row per agent), else 1."""
     return int(getattr(env.unwrapped, "n_agents", 1))
+
+
+def task_of(env_id: str, env_kwargs: dict[str, Any]) -> ConvectionTask:
+    """The task of a convection environment id with keywords (its grid, segments, cap), without building the env."""
+    defaults = MULTI_AGENT_ENVS[env_id] if env_id in MULTI_AGENT_ENVS else gym.spec(env_id).kwargs
+    return ConvectionTask.from_kwargs(None, **{**defaults, **env_kwargs, "compile": False})

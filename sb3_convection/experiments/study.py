@@ -73,7 +73,7 @@ from sb3_convection.envs import PDController, ZeroController, evaluate_controlle
 from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments.checkpoints import CheckpointCallback, checkpoint_folder, load_checkpoint_counters
 from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config, shipped_config
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env, task_of
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
 from sb3_convection.experiments.value_check import critic_value_check
@@ -462,7 +462,7 @@ def evaluate_model(model: Any, run: RunSpec, hyperparams: dict[str, Any] | None 
 
 def evaluate_controller_run(run: RunSpec, output: Path) -> dict[str, Any]:
     """Evaluate a controller run and write its files."""
-    n_segments = gym.make(run.env, **{**run.env_kwargs, "compile": False}).unwrapped.task.n_segments
+    n_segments = task_of(run.env, run.env_kwargs).n_segments
     controller = ZeroController(n_segments) if run.controller == "zero" else PDController(n_segments)
     evaluation = evaluate_model(controller, run)
     folder = Path(output) / "trials" / run.name

@@ -23,7 +23,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import matplotlib
 import numpy as np
 import torch
@@ -33,8 +32,7 @@ matplotlib.use("Agg")  # files only
 import matplotlib.pyplot as plt
 
 from sb3_convection.envs.actuation import constrain_actions
-from sb3_convection.envs.task import ConvectionTask
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS
+from sb3_convection.experiments.env_factory import task_of
 from sb3_convection.experiments.episodes import read_episodes
 
 ROLLING = 10  # episodes of the rolling mean (the paper's training figures)
@@ -59,12 +57,6 @@ def first_crossing(episodes: list[dict[str, Any]], threshold: float) -> tuple[in
         return None
     row = episodes[int(below[0])]
     return int(row["episode"]), row["wall_time"] / 3600
-
-
-def task_of(env_id: str, env_kwargs: dict[str, Any]) -> ConvectionTask:
-    """The task of an environment id with keywords (the grid, the segments, the cap)."""
-    defaults = MULTI_AGENT_ENVS[env_id] if env_id in MULTI_AGENT_ENVS else gym.spec(env_id).kwargs
-    return ConvectionTask.from_kwargs(None, **{**defaults, **env_kwargs, "compile": False})
 
 
 def _median(values: list[float]) -> float | None:
