@@ -12,6 +12,7 @@ import sb3_convection  # noqa: F401  (registers the environments)
 from sb3_convection.common.torch_layers import FlowCnnExtractor
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import RBCEnv, make_convection_vec_env
+from sb3_convection.common.recurrent.windows import window_features
 
 SMALL = {"nx": 48, "ny": 32, "compile": False}
 NO_PENALTIES = {"zero_mean_coef": 0.0, "spatial_smoothness_coef": 0.0, "temporal_smoothness_coef": 0.0, "energy_coef": 0.0}
@@ -192,7 +193,7 @@ def test_window_features_reuse_the_following_observation_only_where_it_is_the_ne
     data = model.replay_buffer.sample_sequences(32, 16)
     assert data.episode_starts[1:].any()  # some windows hold an episode end
     with torch.no_grad():
-        features, next_features = model._window_features(model.critic_target, data)
+        features, next_features = window_features(model.critic_target, data)
         assert torch.allclose(next_features, model.critic_target.encode(data.next_observations), atol=1e-6)
         assert torch.allclose(features, model.critic_target.encode(data.observations))
 

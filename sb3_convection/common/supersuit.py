@@ -30,6 +30,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from sb3_convection.common.internals.supersuit import parallel_envs
 from sb3_convection.envs.vec_env import flow_seeds
 
 
@@ -78,7 +79,7 @@ class SuperSuitVecEnv(VecEnv):
         """Global states ``(n_flows, *state_shape)`` of the copies (``state()`` of each)."""
         if self.state_space is None:
             raise NotImplementedError("this PettingZoo environment has no global state (no state_space)")
-        return np.stack([vec_env.par_env.state() for vec_env in self.venv.vec_envs])
+        return np.stack([env.state() for env in parallel_envs(self.venv)])
 
     def reset(self) -> VecEnvObs:
         # SuperSuit seeds copy k with seed + k itself, from the first copy's seed

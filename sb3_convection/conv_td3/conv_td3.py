@@ -25,34 +25,29 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
-from stable_baselines3.common.utils import obs_as_tensor, polyak_update
+from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.profiler import record_function
 
 from sb3_convection.common.action_losses import ActionPenalties
-from sb3_convection.common.buffers import SequenceReplayBuffer, SequenceSamples
-from sb3_convection.conv_td3.policies import (
-    CnnGruPolicy,
-    CnnPolicy,
-    MlpGruPolicy,
-    MlpPolicy,
-    RecurrentActor,
-    RecurrentCritic,
-    RecurrentTD3Policy,
-)
+from sb3_convection.common.buffers import SequenceReplayBuffer
+from sb3_convection.common.recurrent.collection import RecurrentCollectionMixin
+from sb3_convection.common.recurrent.windows import burn_in_actor, temporal_pair_mask, window_features
+from sb3_convection.conv_td3.policies import CnnGruPolicy, CnnPolicy, MlpGruPolicy, MlpPolicy
 
 Tensor = torch.Tensor
 SelfConvTD3 = TypeVar("SelfConvTD3", bound="ConvTD3")
 
 
-class ConvTD3(TD3):
+class ConvTD3(RecurrentCollectionMixin, TD3):
     """Twin Delayed DDPG for flow control (module docstring); SB3's ``TD3`` API and arguments, and:
+
+    :param n_steps: n-step returns, as SB3's ``TD3`` (feed-forward policies only).
 
     :param zero_mean_coef: weight of the zero-mean action loss (paper: 2.0).
     :param spatial_smoothness_coef: weight of the spatial smoothness loss (paper: 0.02).
@@ -87,6 +82,7 @@ class ConvTD3(TD3):
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
+        n_steps: int = 1,
         policy_delay: int = 2,
         target_policy_noise: float = 0.2,
         target_noise_clip: float = 0.5,
@@ -121,6 +117,7 @@ class ConvTD3(TD3):
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
             policy_delay=policy_delay,
             target_policy_noise=target_policy_noise,
             target_noise_clip=target_noise_clip,
@@ -141,12 +138,13 @@ class ConvTD3(TD3):
         if _init_setup_model:
             self._setup_model()
 
-    @property
-    def recurrent(self) -> bool:
-        return issubclass(self.policy_class, RecurrentTD3Policy)
-
     def _setup_model(self) -> None:
         if self.recurrent:
+            if self.n_steps > 1:
+                raise ValueError(
+                    f"n_steps={self.n_steps}: n-step returns are for feed-forward policies; "
+                    "recurrent windows use one-step targets"
+                )
             if not 0 <= self.burn_in < self.sequence_length:
                 raise ValueError(f"burn_in must be in [0, sequence_length), got {self.burn_in} and {self.sequence_length}")
             if self.replay_buffer_class is None:
@@ -164,68 +162,7 @@ class ConvTD3(TD3):
                     f"{self.sequence_length * self.n_envs}, so that every update finds whole windows"
                 )
         super()._setup_model()
-        if self.recurrent:
-            self._reset_recurrent_states()
-
-    def _reset_recurrent_states(self) -> None:
-        hidden = (self.n_envs, self.policy.hidden_size)
-        self._actor_hidden = np.zeros(hidden, dtype=np.float32)
-        self._critic_hidden = np.zeros(hidden, dtype=np.float32)
-        self._last_episode_starts = np.ones(self.n_envs, dtype=np.float32)
-
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: Any = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, Any]:
-        resets_env = reset_num_timesteps or self._last_obs is None  # the condition under which SB3 resets the env
-        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        if self.recurrent and resets_env:
-            self._reset_recurrent_states()
-        return result
-
-    # ----------------------------------------------------------------------------------------------
-    # collection
-    def _sample_action(
-        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
-    ) -> tuple[np.ndarray, np.ndarray]:
-        if not self.recurrent:
-            return super()._sample_action(learning_starts, action_noise, n_envs)
-        assert self._last_obs is not None and isinstance(self.action_space, spaces.Box)
-        observations = obs_as_tensor(self._last_obs, self.device)
-        keep = torch.as_tensor(1.0 - self._last_episode_starts, device=self.device)[:, None]
-        actor_in = torch.as_tensor(self._actor_hidden, device=self.device) * keep
-        critic_in = torch.as_tensor(self._critic_hidden, device=self.device) * keep
-        self.policy.set_training_mode(False)
-        with torch.no_grad():
-            policy_actions, actor_out = self.actor(observations, actor_in)
-            critic_out = self.critic.encode_step(observations, critic_in)
-        self.replay_buffer.set_recurrent_inputs(actor_in.cpu().numpy(), critic_in.cpu().numpy(), self._last_episode_starts)
-        self._actor_hidden, self._critic_hidden = actor_out.cpu().numpy(), critic_out.cpu().numpy()
-        if self.num_timesteps < learning_starts:
-            # random warm-up actions, but the states above still followed the observations
-            scaled = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
-        else:
-            scaled = policy_actions.cpu().numpy()
-        if action_noise is not None:
-            scaled = np.clip(scaled + action_noise(), -1, 1)
-        return self.policy.unscale_action(scaled), scaled
-
-    def _store_transition(
-        self,
-        replay_buffer: ReplayBuffer,
-        buffer_action: np.ndarray,
-        new_obs: np.ndarray | dict[str, np.ndarray],
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-        if self.recurrent:
-            self._last_episode_starts = np.asarray(dones, dtype=np.float32)
+        self._reset_recurrent_states()
 
     # ----------------------------------------------------------------------------------------------
     # updates
@@ -290,36 +227,19 @@ class ConvTD3(TD3):
             logs.update(actor_logs)
         return logs
 
-    @staticmethod
-    def _window_features(network: RecurrentActor | RecurrentCritic, data: SequenceSamples) -> tuple[Tensor, Tensor]:
-        """Features of a window's observations and of its next observations, ``(L, B, F)`` each.
-
-        A next observation is the following step's observation unless an episode ended in between, so
-        only the window's last step and those episode ends go through the extractor again (the
-        convolutions are most of an update's cost).
-        """
-        features = network.encode(data.observations)
-        fresh = torch.zeros_like(data.episode_starts, dtype=torch.bool)
-        fresh[-1] = True
-        fresh[:-1] = data.episode_starts[1:] > 0
-        next_features = torch.empty_like(features)
-        next_features[:-1] = features[1:]
-        next_features[fresh] = network.encode(data.next_observations[fresh])
-        return features, next_features
-
     def _train_on_windows(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample_sequences(batch_size, self.sequence_length, env=self._vec_normalize_env)
         observations, starts, burn = data.observations, data.episode_starts, self.burn_in
         with torch.no_grad(), record_function("update/targets"):
             # the targets run over the window from the stored states, then one step further on each next
             # observation from the state after the step it follows
-            actor_features, next_actor_features = self._window_features(self.actor_target, data)
+            actor_features, next_actor_features = window_features(self.actor_target, data)
             target_actor_states = self.actor_target.core(actor_features, data.actor_states, starts)
             next_actor_states = self.actor_target.core.step(
                 next_actor_features.flatten(0, 1), target_actor_states.flatten(0, 1)
             )
             next_actions = self._smoothed_target_actions(self.actor_target.mu(next_actor_states))
-            critic_features, next_critic_features = self._window_features(self.critic_target, data)
+            critic_features, next_critic_features = window_features(self.critic_target, data)
             target_critic_states = self.critic_target.core(critic_features, data.critic_states, starts)
             next_critic_states = self.critic_target.core.step(
                 next_critic_features.flatten(0, 1), target_critic_states.flatten(0, 1)
@@ -337,19 +257,10 @@ class ConvTD3(TD3):
         logs = {"critic_loss": float(critic_loss.detach())}
         if update_actor:
             with record_function("update/actor"):
-                actor_start, previous = data.actor_states, torch.zeros_like(data.actions[0])
-                if burn:
-                    with torch.no_grad():
-                        burn_actions, burn_states = self.actor.forward_sequence(
-                            observations[:burn], actor_start, starts[:burn]
-                        )
-                    actor_start, previous = burn_states[-1], burn_actions[-1]
+                actor_start, previous = burn_in_actor(self.actor, observations, data.actor_states, starts, burn)
                 actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
                 previous_actions = torch.cat((previous[None], actions[:-1]))
-                # a pair is valid unless its step begins an episode (and, without burn-in, the window's first step)
-                mask = 1.0 - starts[burn:]
-                if not burn:
-                    mask = torch.cat((torch.zeros_like(mask[:1]), mask[1:]))
+                mask = temporal_pair_mask(starts, burn)
                 # the critic's states of the window from before its step: the actor's objective reads the
                 # heads as updated, on the states the critic loss was computed on
                 q_values = self.critic.q1_forward(critic_states.detach(), actions)
@@ -368,4 +279,11 @@ class ConvTD3(TD3):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfConvTD3:
-        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

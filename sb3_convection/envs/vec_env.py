@@ -172,6 +172,12 @@ class ConvectionVecEnv(BatchedVecEnv):
         return observations, rewards, result.truncated.copy(), infos
 
 
+def is_convection_env_id(env_id: str) -> bool:
+    """Whether the registered Gymnasium id ``env_id`` is a single-agent convection environment (:class:`RBCEnv`)."""
+    entry_point = gym.spec(env_id).entry_point
+    return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
+
+
 def make_convection_vec_env(
     env_id: str = "sb3_convection/RBC-v0",
     n_envs: int = 1,
@@ -196,7 +202,7 @@ def make_convection_vec_env(
     :param task_kwargs: the parameters of :class:`ConvectionTask`.
     """
     spec = gym.spec(env_id)
-    if spec.entry_point not in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}"):
+    if not is_convection_env_id(env_id):
         raise ValueError(f"{env_id} is not a single-agent convection environment (entry point {spec.entry_point})")
     venv: VecEnv = ConvectionVecEnv(n_envs, render_mode=render_mode, **{**spec.kwargs, **task_kwargs})
     if seed is not None:

@@ -125,7 +125,7 @@ def load_checkpoint(
     """The model of a checkpoint on ``env``, with its replay buffer and the random states restored.
 
     Continue it with ``model.learn(remaining, reset_num_timesteps=False)``: the environments are reset at
-    the start of that call.
+    the start of that call (``load`` sets the env with ``force_reset=True``, so ``learn`` resets it).
 
     :param algorithm: the model's class (e.g. :class:`~sb3_convection.conv_td3.ConvTD3`).
     :param directory: a folder written by :func:`save_checkpoint`.
@@ -146,9 +146,6 @@ def load_checkpoint(
             raise CheckpointError(f"the checkpoint in {folder} has no {BUFFER_FILE}")
         _load_buffer(model, folder / BUFFER_FILE, env)
     _restore_random_states(model, saved["random"])
-    # SB3 resets the environments in learn() when it has no last observation; the saved one belongs to
-    # environments that no longer exist
-    model._last_obs = None
     return model, saved["counters"]
 
 

@@ -29,10 +29,9 @@ import torch
 from sb3_convection import pretrained
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
-from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments import training
 from sb3_convection.experiments.config import shipped_config
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS
+from sb3_convection.experiments.env_factory import evaluate_on
 from sb3_convection.experiments.episodes import late_mean
 from sb3_convection.experiments.plots import plot_learning_curve, plot_temperature_field, plot_time_series, read_monitor
 
@@ -78,11 +77,9 @@ def shipped_controller_episode(output: Path, compile_solver: bool) -> dict[str, 
         return None
     name = names[0]
     card = pretrained.card(name)
-    env = pretrained.make_env(name, compile=compile_solver)
-    episode = (evaluate_multi_agent if card["env"] in MULTI_AGENT_ENVS else evaluate_controller)(
-        env, pretrained.load(name), 1, 0
-    )
-    env.close()
+    env_kwargs = {**card["evaluation_env_kwargs"], "compile": compile_solver}
+    frame_stack = card["hyperparameters"].get("frame_stack")
+    episode = evaluate_on(card["env"], pretrained.load(name), env_kwargs, frame_stack, n_episodes=1, seed=0)
     reference = gym.make("sb3_convection/RBCSmall-v0", **{**card["evaluation_env_kwargs"], "compile": compile_solver})
     n_segments = reference.unwrapped.task.n_segments
     results = {

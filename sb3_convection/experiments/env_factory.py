@@ -10,7 +10,9 @@ from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecMonitor
 
-from sb3_convection.envs import SMALL_GRID, RBCEnv, make_convection_vec_env, make_marl_vec_env
+from sb3_convection.envs import SMALL_GRID, evaluate_controller, make_convection_vec_env, make_marl_vec_env
+from sb3_convection.envs.controllers import evaluate_multi_agent
+from sb3_convection.envs.vec_env import is_convection_env_id
 from sb3_convection.envs.marl import MULTI_AGENT_DEFAULTS
 from sb3_convection.envs.task import ConvectionTask
 
@@ -23,10 +25,7 @@ MULTI_AGENT_ENVS: dict[str, dict[str, Any]] = {
 
 def is_convection_env(env_id: str) -> bool:
     """Whether ``env_id`` is a single-agent convection environment, built as one batched solver VecEnv."""
-    if env_id in MULTI_AGENT_ENVS:  # not in the Gymnasium registry
-        return False
-    entry_point = gym.spec(env_id).entry_point
-    return entry_point in (RBCEnv, f"{RBCEnv.__module__}:{RBCEnv.__name__}")
+    return env_id not in MULTI_AGENT_ENVS and is_convection_env_id(env_id)  # those are not in Gymnasium's registry
 
 
 def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> ConvectionTask | None:
@@ -79,6 +78,52 @@ def make_env(
         return env
     # the flow observations are channels-first; SB3 guesses the layout of others, as rl-zoo3 lets it
     return VecFrameStack(env, frame_stack, channels_order="first" if convection else None)
+
+
+def frame_stacked(env: gym.Env, n_frames: int) -> gym.Env:
+    """``env`` with its last ``n_frames`` observations stacked along the channels, oldest first and zeros
+    before the first, as SB3's ``VecFrameStack(channels_order="first")`` stacks them in training.
+
+    :param env: a single-agent environment with ``(C, h, w)`` observations.
+    :param n_frames: frames to stack.
+    """
+    channels, *rest = env.observation_space.shape
+    stacked = gym.wrappers.FrameStackObservation(env, n_frames, padding_type="zero")
+    return gym.wrappers.ReshapeObservation(stacked, (n_frames * channels, *rest))
+
+
+def make_evaluation_env(env_id: str, env_kwargs: dict[str, Any], frame_stack: int | None = None) -> gym.Env | VecEnv:
+    """The environment a controller is evaluated on: a Gymnasium env, or a one-flow multi-agent VecEnv.
+
+    :param env_id: a registered Gymnasium id, or a multi-agent id of :data:`MULTI_AGENT_ENVS`.
+    :param env_kwargs: keyword arguments of the environment.
+    :param frame_stack: the frames the controller was trained on (``None``: one).
+    """
+    if env_id in MULTI_AGENT_ENVS:
+        return make_env(env_id, 1, None, env_kwargs, frame_stack=frame_stack)
+    env = gym.make(env_id, **env_kwargs)
+    return env if frame_stack is None else frame_stacked(env, frame_stack)
+
+
+def evaluate_on(
+    env_id: str, controller: Any, env_kwargs: dict[str, Any], frame_stack: int | None = None, **episodes: Any
+) -> dict[str, Any]:
+    """Episodes of ``controller`` (a model or a classical controller) on :func:`make_evaluation_env`'s environment.
+
+    :param env_id: as :func:`make_evaluation_env`.
+    :param controller: anything with SB3's ``predict``.
+    :param env_kwargs: keyword arguments of the environment.
+    :param frame_stack: as :func:`make_evaluation_env`.
+    :param episodes: ``n_episodes``, ``seed``, ``deterministic`` of
+        :func:`~sb3_convection.envs.evaluate_controller` (or its multi-agent twin).
+    :return: their metrics.
+    """
+    env = make_evaluation_env(env_id, env_kwargs, frame_stack)
+    evaluate = evaluate_multi_agent if env_id in MULTI_AGENT_ENVS else evaluate_controller
+    try:
+        return evaluate(env, controller, **episodes)
+    finally:
+        env.close()
 
 
 def episode_length(env: VecEnv) -> int:

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_convection.common.internals.sb3 import gradient_steps_done
 from sb3_convection.envs.actuation import constrain_actions
 from sb3_convection.experiments.env_factory import agents_per_flow
 
@@ -135,7 +136,7 @@ class EpisodeMetricsCallback(BaseCallback):
                 "episode": self.episodes,
                 "flow": flow,
                 "env_steps": self.num_timesteps // self.rows_per_flow,
-                "gradient_steps": int(getattr(self.model, "_n_updates", 0)),
+                "gradient_steps": gradient_steps_done(self.model),
                 "wall_time": round(self.wall_time, 3),
                 **episode_summary(self._nusselt[flow], np.stack(self._actions[flow])),
                 "return": float(np.sum(self._rewards[flow])),

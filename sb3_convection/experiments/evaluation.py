@@ -30,16 +30,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import torch
 import yaml
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_convection.envs import evaluate_controller
-from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments.config import ALGORITHMS, StoreDict, algorithm_class, plain_text, user_errors
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convection_env, make_env
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, evaluate_on, is_convection_env
 from sb3_convection.experiments.training import env_folder_name, latest_run_id
 
 # algorithms whose policy has no distribution to sample from
@@ -134,18 +131,6 @@ def check_algorithm(model_path: Path, algo: str) -> None:
         )
 
 
-def frame_stacked(env: gym.Env, n_frames: int) -> gym.Env:
-    """``env`` with its last ``n_frames`` observations stacked along the channels, oldest first and zeros
-    before the first, as SB3's ``VecFrameStack(channels_order="first")`` stacks them in training.
-
-    :param env: a single-agent environment with ``(C, h, w)`` observations.
-    :param n_frames: frames to stack.
-    """
-    channels, *rest = env.observation_space.shape
-    stacked = gym.wrappers.FrameStackObservation(env, n_frames, padding_type="zero")
-    return gym.wrappers.ReshapeObservation(stacked, (n_frames * channels, *rest))
-
-
 class SavedConfigLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that also reads rl-zoo3's saved files, which are OrderedDicts dumped with a Python tag."""
 
@@ -213,16 +198,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     model = algorithm_class(args.algo).load(model_path, device=args.device)
     print(f"evaluating {model_path} on {args.env} for {args.n_episodes} episode(s)")
     episodes = {"n_episodes": args.n_episodes, "seed": args.seed, "deterministic": not args.stochastic}
-    if multi_agent:
-        venv = make_env(args.env, 1, None, env_kwargs, frame_stack=frame_stack)
-        metrics = evaluate_multi_agent(venv, model, **episodes)
-        venv.close()
-    else:
-        env = gym.make(args.env, **env_kwargs)
-        if frame_stack is not None:
-            env = frame_stacked(env, frame_stack)
-        metrics = evaluate_controller(env, model, **episodes)
-        env.close()
+    metrics = evaluate_on(args.env, model, env_kwargs, frame_stack, **episodes)
     result = {
         "algo": args.algo,
         "env": args.env,
@@ -255,12 +231,10 @@ def evaluate_pretrained(args: argparse.Namespace) -> dict[str, Any]:
     set_random_seed(args.seed)
     card = pretrained.card(args.pretrained)
     model = pretrained.load(args.pretrained, device=args.device)
-    env = pretrained.make_env(args.pretrained, **(args.env_kwargs or {}))
+    env_kwargs = {**card["evaluation_env_kwargs"], **(args.env_kwargs or {})}
     print(f"evaluating the shipped controller {args.pretrained} on {card['env']} for {args.n_episodes} episode(s)")
     episodes = {"n_episodes": args.n_episodes, "seed": args.seed, "deterministic": not args.stochastic}
-    evaluate_episodes = evaluate_multi_agent if card["env"] in MULTI_AGENT_ENVS else evaluate_controller
-    metrics = evaluate_episodes(env, model, **episodes)
-    env.close()
+    metrics = evaluate_on(card["env"], model, env_kwargs, card["hyperparameters"].get("frame_stack"), **episodes)
     result = {"pretrained": args.pretrained, "algo": card["algo"], "env": card["env"], "seed": args.seed, **metrics}
     note = f"; the card's evaluation: mean Nu {card['evaluation']['nu_avg']:.4f}"
     write_evaluation(result, Path(args.output or f"{args.pretrained}.evaluation.json"), note)

@@ -20,17 +20,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import optuna
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_convection.envs import evaluate_controller
-from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments.config import algorithm_class, check_replay_buffer_memory, model_kwargs
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, check_env_kwargs, make_env
-from sb3_convection.experiments.evaluation import frame_stacked
+from sb3_convection.experiments.env_factory import check_env_kwargs, evaluate_on, make_env
 from sb3_convection.experiments.hyperparams_opt import sampler_for
 
 STORAGE_ATTEMPTS = 5
@@ -53,14 +49,7 @@ def evaluation_nusselt(
     :param n_episodes: episodes to run.
     :param seed: seed of the first episode's reset.
     """
-    if env_id in MULTI_AGENT_ENVS:
-        env = make_env(env_id, 1, None, env_kwargs, frame_stack=frame_stack)
-        metrics = evaluate_multi_agent(env, model, n_episodes=n_episodes, seed=seed)
-    else:
-        env = gym.make(env_id, **env_kwargs)
-        env = env if frame_stack is None else frame_stacked(env, frame_stack)
-        metrics = evaluate_controller(env, model, n_episodes=n_episodes, seed=seed)
-    env.close()
+    metrics = evaluate_on(env_id, model, env_kwargs, frame_stack, n_episodes=n_episodes, seed=seed)
     return float(metrics["mean_nusselt"])
 
 

@@ -63,17 +63,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_convection.envs import PDController, ZeroController, evaluate_controller
-from sb3_convection.envs.controllers import evaluate_multi_agent
+from sb3_convection.envs import PDController, ZeroController
 from sb3_convection.experiments.checkpoints import CheckpointCallback, checkpoint_folder, load_checkpoint_counters
 from sb3_convection.experiments.config import ALGORITHMS, load_hyperparameters, resolve_config, shipped_config
-from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, make_env, task_of
+from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_flow, episode_length, evaluate_on, task_of
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
 from sb3_convection.experiments.value_check import critic_value_check
@@ -448,14 +446,8 @@ def evaluate_model(model: Any, run: RunSpec, hyperparams: dict[str, Any] | None 
         (the mean over its last 20 %) and ``nu_avg``.
     """
     env_kwargs = run.evaluation_env_kwargs(hyperparams)
-    if run.env in MULTI_AGENT_ENVS:
-        venv = make_env(run.env, 1, 0, env_kwargs, frame_stack=(hyperparams or {}).get("frame_stack"))
-        metrics = evaluate_multi_agent(venv, model, n_episodes=1, seed=0)
-        venv.close()
-    else:
-        env = gym.make(run.env, **env_kwargs)
-        metrics = evaluate_controller(env, model, n_episodes=1, seed=0)
-        env.close()
+    frame_stack = (hyperparams or {}).get("frame_stack")
+    metrics = evaluate_on(run.env, model, env_kwargs, frame_stack, n_episodes=1, seed=0)
     episode = metrics["episodes"][0]
     return {"nu_avg": episode["mean_nusselt"], "nu_late": late_mean(episode["nusselt"]), **episode}
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import functools
-import sys
 from pathlib import Path
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
+from sb3_convection.common.internals.rl_zoo3 import register_algorithms, run_train
 from sb3_convection.experiments.checkpoints import hold_updates_until_filled
 from sb3_convection.experiments.config import (
     ALGORITHMS,
@@ -23,28 +23,23 @@ from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, is_convecti
 
 
 def register_zoo_algorithms() -> None:
-    """Add the algorithms of :data:`ALGORITHMS` that rl-zoo3 lacks to ``rl_zoo3.utils.ALGOS``, and their
-    hyperparameter samplers (:mod:`~sb3_convection.experiments.hyperparams_opt`) to rl-zoo3's tables.
-
-    rl-zoo3 freezes ``--algo``'s choices when its parser is built, so this must run before
-    ``rl_zoo3.train.train()`` is called in the same process.
-    """
-    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
-    from rl_zoo3.utils import ALGOS
-
+    """Add the algorithms of :data:`ALGORITHMS` that rl-zoo3 lacks to its ``ALGOS``, and their hyperparameter
+    samplers (:mod:`~sb3_convection.experiments.hyperparams_opt`) to its Optuna tables."""
     from sb3_convection.experiments import hyperparams_opt
 
-    for name in ALGORITHMS:
-        if name not in ALGOS:
-            ALGOS[name] = algorithm_class(name)
-    # rl-zoo3's -optimize looks the samplers up by the algorithm's name
-    for name, sampler in hyperparams_opt.HYPERPARAMS_SAMPLER.items():
-        HYPERPARAMS_SAMPLER.setdefault(name, sampler)
-        HYPERPARAMS_CONVERTER.setdefault(name, hyperparams_opt.HYPERPARAMS_CONVERTER[name])
+    register_algorithms(
+        {name: algorithm_class(name) for name in ALGORITHMS},
+        hyperparams_opt.HYPERPARAMS_SAMPLER,
+        hyperparams_opt.HYPERPARAMS_CONVERTER,
+    )
 
 
 def zoo_experiment_manager() -> type:
-    """rl-zoo3's ``ExperimentManager`` taught the ``decaying-normal`` noise and the batched convection VecEnv."""
+    """rl-zoo3's ``ExperimentManager`` taught the ``decaying-normal`` noise and the batched convection VecEnv.
+
+    It overrides the manager's hooks and reads its attributes, as listed in
+    :mod:`sb3_convection.common.internals.rl_zoo3`.
+    """
     from rl_zoo3.exp_manager import ExperimentManager
 
     class ConvectionExperimentManager(ExperimentManager):
@@ -120,9 +115,5 @@ def zoo_train(argv: list[str]) -> None:
             f"{env_id} names this package's multi-agent VecEnv, which rl-zoo3 cannot build: "
             "train it with python -m sb3_convection.train (without --zoo)"
         )
-    import rl_zoo3.train
-
     register_zoo_algorithms()
-    rl_zoo3.train.ExperimentManager = zoo_experiment_manager()
-    sys.argv = ["rl_zoo3.train", *argv]  # the zoo's train() parses sys.argv
-    rl_zoo3.train.train()
+    run_train(argv, zoo_experiment_manager())

@@ -22,10 +22,8 @@ flows' full observations) and, where a flow's episode ended, ``terminal_state`` 
   agents: the gradient of the team's return (the centralised policy gradient of FACMAC, Peng et al. 2021).
   Lowe et al.'s per-agent form puts the other agents' *replayed* actions into the critic instead; those
   carry their exploration noise, so each agent learns to hedge against its partners' noise, as
-  independent learners do. On the cooperative task of ``tests/test_maddpg.py`` (two agents, an
-  asymmetric penalty on the sum of their errors, exploration noise 0.5) the actions' bias after 6,000
-  steps was 0.01-0.06 with the current joint form and 0.20-0.25 with independent TD3 learners (seeds
-  0-3), and the replayed form left 0.21 after 3,000 steps (0.04 for the joint form).
+  independent learners do. ``tests/test_maddpg.py`` checks the difference on a cooperative task where
+  independent learners keep a bias; the measurements are in ``docs/algorithms.md``.
 * **TD3's devices** (so it is MATD3-flavoured MADDPG): twin critics with the minimum in the target,
   target policy smoothing, delayed actor and target updates; gradients clipped to ``max_grad_norm``.
 * **Replay**: whole agent blocks, all ``N`` agents of one flow at one step
@@ -54,7 +52,6 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
-from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 from torch.profiler import record_function
 
@@ -64,8 +61,9 @@ from sb3_convection.common.buffers import (
     AgentBlockSequenceReplayBuffer,
     AgentBlockStorage,
 )
+from sb3_convection.common.recurrent.windows import burn_in_actor, temporal_pair_mask, window_features
 from sb3_convection.conv_td3 import ConvTD3
-from sb3_convection.maddpg.policies import CentralisedCritic, CnnGruPolicy, CnnPolicy, MlpPolicy, RecurrentMADDPGPolicy
+from sb3_convection.maddpg.policies import CentralisedCritic, CnnGruPolicy, CnnPolicy, MlpPolicy
 
 Tensor = torch.Tensor
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
@@ -116,7 +114,7 @@ class MADDPG(ConvTD3):
     :param max_grad_norm: gradient clipping of actor and critic (paper: 0.75); ``None`` disables it.
     :param sequence_length: window length ``L`` of recurrent updates (paper: 16).
     :param burn_in: steps at the start of each window without gradient (paper: 4).
-    Others as SB3's ``TD3``.
+    Others as SB3's ``TD3``, but for ``optimize_memory_usage`` and ``n_steps``, which the agent-block buffers do not offer.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -199,10 +197,6 @@ class MADDPG(ConvTD3):
             self._setup_model()
 
     @property
-    def recurrent(self) -> bool:
-        return issubclass(self.policy_class, RecurrentMADDPGPolicy)
-
-    @property
     def n_agents(self) -> int:
         return int(self.policy_kwargs["n_agents"])
 
@@ -227,50 +221,17 @@ class MADDPG(ConvTD3):
         super()._setup_model()
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        n_agents, state_space = multi_agent_spaces(self._wrap_env(env, self.verbose))
+        n_agents, state_space = multi_agent_spaces(env)  # a multi-agent VecEnv already, which SB3 leaves as it is
         if (n_agents, state_space) != (self.n_agents, self.policy_kwargs["state_space"]):
             raise ValueError(f"the env has {n_agents} agents and states {state_space}; the model was made for others")
         super().set_env(env, force_reset)
 
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: Any = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, Any]:
-        resets_env = reset_num_timesteps or self._last_obs is None
-        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        if resets_env or self._last_global_states is None:
-            self._last_global_states = self.env.global_states()
-        return result
+    def _on_environment_reset(self) -> None:
+        super()._on_environment_reset()
+        self._last_global_states = self.env.global_states()
 
     # ----------------------------------------------------------------------------------------------
     # collection
-    def _sample_action(
-        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
-    ) -> tuple[np.ndarray, np.ndarray]:
-        if not self.recurrent:
-            return super()._sample_action(learning_starts, action_noise, n_envs)
-        # each row's actor carries its own state, reset at episode starts (ConvTD3's collection without
-        # the critic state: the centralised critic is feed-forward)
-        assert self._last_obs is not None and isinstance(self.action_space, spaces.Box)
-        actor_in = torch.as_tensor(self._actor_hidden * (1.0 - self._last_episode_starts[:, None]), device=self.device)
-        self.policy.set_training_mode(False)
-        with torch.no_grad():
-            policy_actions, actor_out = self.actor(obs_as_tensor(self._last_obs, self.device), actor_in)
-        no_critic_state = np.zeros((n_envs, 0), dtype=np.float32)
-        self.replay_buffer.set_recurrent_inputs(actor_in.cpu().numpy(), no_critic_state, self._last_episode_starts)
-        self._actor_hidden = actor_out.cpu().numpy()
-        if self.num_timesteps < learning_starts:
-            scaled = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
-        else:
-            scaled = policy_actions.cpu().numpy()
-        if action_noise is not None:
-            scaled = np.clip(scaled + action_noise(), -1, 1)
-        return self.policy.unscale_action(scaled), scaled
-
     def _store_transition(
         self,
         replay_buffer: ReplayBuffer,
@@ -348,7 +309,7 @@ class MADDPG(ConvTD3):
         with torch.no_grad(), record_function("update/targets"):
             # the target actor runs over the window from the stored states, then one step further on each
             # next observation from the state after the step it follows
-            features, next_features = self._window_features(self.actor_target, data)
+            features, next_features = window_features(self.actor_target, data)
             target_states = self.actor_target.core(features.flatten(1, 2), actor_states, starts)[burn:]
             next_states = self.actor_target.core.step(next_features[burn:].flatten(0, 2), target_states.flatten(0, 1))
             next_actions = self.actor_target.mu(next_states).view(shape[0] - burn, *shape[1:])
@@ -359,20 +320,11 @@ class MADDPG(ConvTD3):
         if update_actor:
             observations = data.observations.flatten(1, 2)
             with record_function("update/actor_forward"):
-                previous = torch.zeros_like(starts[0])
-                if burn:
-                    with torch.no_grad():
-                        burn_actions, burn_states = self.actor.forward_sequence(
-                            observations[:burn], actor_states, starts[:burn]
-                        )
-                    actor_states, previous = burn_states[-1], burn_actions[-1, :, 0]
+                actor_states, previous = burn_in_actor(self.actor, observations, actor_states, starts, burn)
                 actions, _ = self.actor.forward_sequence(observations[burn:], actor_states, starts[burn:])
             actions = actions.view(target_q.shape)
             previous_actions = torch.cat((previous.view(1, *shape[1:]), actions[:-1]))
-            # a pair is valid unless its step begins an episode (and, without burn-in, the window's first step)
-            mask = 1.0 - data.episode_starts[burn:, :, 0]
-            if not burn:
-                mask = torch.cat((torch.zeros_like(mask[:1]), mask[1:]))
+            mask = temporal_pair_mask(data.episode_starts[:, :, 0], burn)
             logs.update(self._actor_update(states, actions, previous_actions, mask))
         return logs
 
@@ -385,4 +337,11 @@ class MADDPG(ConvTD3):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfMADDPG:
-        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

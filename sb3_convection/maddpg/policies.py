@@ -9,7 +9,7 @@ own, so that an agent's action depends on nothing but its own observation (and, 
   stacked frames (SB3's ``VecFrameStack``, 16 input channels) make 56,337 parameters and
   ``features_extractor_kwargs={"channels": (16, 48)}`` the "wide" actor, 81,537.
 * ``CnnGruPolicy`` ("MADDPG + GRU", 79,569): the same extractor, ``Linear 64``, GRU(64), ``Linear 1``, tanh
-  (ConvTD3's :class:`~sb3_convection.conv_td3.policies.RecurrentActor`); ``predict`` carries one state
+  (:class:`~sb3_convection.common.recurrent.policies.RecurrentActor`); ``predict`` carries one state
   per agent row.
 * ``MlpPolicy``: flattened vector observations and states (small synthetic tasks).
 
@@ -40,7 +40,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
 from sb3_convection.common.torch_layers import FlowCnnExtractor, LocalPatchExtractor
-from sb3_convection.conv_td3.policies import RecurrentTD3Policy
+from sb3_convection.common.recurrent.policies import RecurrentTD3Policy
 
 Tensor = torch.Tensor
 

@@ -63,16 +63,11 @@ def make_env(name: str, **env_kwargs: Any) -> Any:
     :param name: one of :func:`list`.
     :param env_kwargs: keywords over the card's (e.g. ``compile=False``).
     """
-    import gymnasium as gym
-
-    from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS
-    from sb3_convection.experiments.env_factory import make_env as make_vec_env
+    from sb3_convection.experiments.env_factory import make_evaluation_env
 
     model_card = card(name)
     kwargs = {**model_card["evaluation_env_kwargs"], **env_kwargs}
-    if model_card["env"] in MULTI_AGENT_ENVS:
-        return make_vec_env(model_card["env"], 1, 0, kwargs, frame_stack=model_card["hyperparameters"].get("frame_stack"))
-    return gym.make(model_card["env"], **kwargs)
+    return make_evaluation_env(model_card["env"], kwargs, model_card["hyperparameters"].get("frame_stack"))
 
 
 __all__ = ["card", "list", "load", "make_env", "models_folder"]
