@@ -44,9 +44,8 @@ def conv_stack(in_channels: int, channels: Sequence[int]) -> nn.Sequential:
 def channels_last(convolutions: nn.Module) -> nn.Module:
     """``convolutions`` with channels-last weights, to be fed channels-last inputs (:func:`as_channels_last`).
 
-    On CPU, mkldnn's convolution backward pass runs 1.7x faster in this layout for the paper's TD3 stack
-    (768 observations of 4 x 32 x 48: 0.40 to 0.23 s forward and backward) and 1.25x for the patch stack;
-    the values are the same, only the memory order differs.
+    On CPU, mkldnn's convolution backward pass is faster in this layout for both stacks (measured in
+    ``docs/algorithms.md``). The values are the same; only the memory order differs.
     """
     return convolutions.to(memory_format=torch.channels_last)
 
