@@ -57,7 +57,8 @@ class ConvectionTask:
         (see :class:`~sb3_convection.physics.SchemeConfig`).
     :param dtype: solver precision, ``"float32"`` or ``"float64"``.
     :param device: torch device of the solver.
-    :param compile: compile the solver step with ``torch.compile`` (about 10 s of warm-up, then 2-3x faster).
+    :param compile: compile the solver step with ``torch.compile`` (a warm-up on first use per batch size, then
+        cheaper steps; the README's "Speed" section has the measured figures).
     :param baseline: path of a state file (:meth:`FlowState.save`) to start episodes from; by default the
         shipped uncontrolled state of the grid, or a spin-up cached on first use for other parameters.
     """
