@@ -3,8 +3,12 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from sb3_convection.common.buffers import SequenceReplayBuffer, window_starts
-from sb3_convection.common.torch_layers import GruCore
+from sb3_convection.common.buffers import (
+    AgentBlockReplayBuffer,
+    AgentBlockSequenceReplayBuffer,
+    SequenceReplayBuffer,
+    window_starts,
+)
 
 
 def filled_buffer(size: int = 20, n_envs: int = 3, steps: int = 27, episode_length: int = 7) -> SequenceReplayBuffer:
@@ -56,17 +60,57 @@ def test_add_needs_the_recurrent_inputs():
         buffer.add(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
 
 
-def test_gru_core_resets_at_episode_starts_inside_a_window():
-    torch.manual_seed(0)
-    core = GruCore(3, 5)
-    features = torch.randn(6, 2, 3)
-    hidden = torch.randn(2, 5)
-    starts = torch.zeros(6, 2)
-    starts[3, 1] = 1.0
-    outputs = core(features, hidden, starts)
-    fresh = core(features[3:, 1:], torch.zeros(1, 5), torch.zeros(3, 1))
-    assert torch.allclose(outputs[3:, 1:], fresh, atol=1e-6)
-    uninterrupted = core(features[:, :1], hidden[:1], torch.zeros(6, 1))
-    assert torch.allclose(outputs[:, :1], uninterrupted, atol=1e-6)
-    stepped = core.step(features[0], hidden)
-    assert torch.allclose(stepped, outputs[0], atol=1e-6)
+def fill_blocks(buffer, steps: int, episode_length: int = 5) -> None:
+    """Observations encode (time, flow, agent) and global states (time, flow), so samples can be traced back."""
+    n_flows, n_agents = buffer.n_flows, buffer.n_agents
+    for t in range(steps):
+        flows, agents = np.divmod(np.arange(n_flows * n_agents), n_agents)
+        obs = np.stack([np.full(n_flows * n_agents, t), flows, agents], axis=1).astype(np.float32)
+        states = np.stack([np.full(n_flows, t), np.arange(n_flows)], axis=1).astype(np.float32)
+        buffer.set_global_states(states, states + 0.5)
+        if isinstance(buffer, AgentBlockSequenceReplayBuffer):
+            starts = np.full(n_flows * n_agents, float(t % episode_length == 0))
+            hidden = obs[:, :1] * 10 + obs[:, 2:] + np.zeros((1, buffer.hidden_size), np.float32)
+            buffer.set_recurrent_inputs(hidden, np.zeros((n_flows * n_agents, 0), np.float32), starts)
+        done = np.full(n_flows * n_agents, (t + 1) % episode_length == 0)
+        buffer.add(obs, obs + 0.5, obs[:, 2:] / 10, obs[:, 0] + obs[:, 2] / 100, done, [{}] * len(done))
+
+
+def test_every_sampled_block_holds_the_agents_of_one_flow_and_step():
+    observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
+    state_space = spaces.Box(-np.inf, np.inf, (2,))
+    buffer = AgentBlockReplayBuffer(
+        20 * 12, observation_space, action_space, "cpu", n_envs=12, n_agents=4, state_space=state_space, seed=0
+    )
+    fill_blocks(buffer, 27)  # full and wrapped
+    data = buffer.sample_blocks(400)
+    assert data.observations.shape == (400, 4, 3) and data.states.shape == (400, 2) and data.rewards.shape == (400, 4)
+    times, flows, agents = data.observations.unbind(-1)
+    assert torch.all(times == times[:, :1]) and torch.all(flows == flows[:, :1])  # one flow, one step per block
+    assert torch.equal(agents, torch.arange(4.0).expand(400, 4))  # all agents, in order
+    assert torch.equal(data.states, data.observations[:, 0, :2]) and torch.equal(data.next_states, data.states + 0.5)
+    assert torch.equal(data.actions[..., 0], agents / 10) and torch.allclose(data.rewards, times + agents / 100)
+    assert torch.equal(data.next_observations, data.observations + 0.5)
+    assert set(times.unique().tolist()) == set(range(7, 27)) and set(flows.unique().tolist()) == {0, 1, 2}
+    with pytest.raises(RuntimeError, match="set_global_states"):
+        buffer.add(np.zeros((12, 3)), np.zeros((12, 3)), np.zeros((12, 1)), np.zeros(12), np.zeros(12), [{}] * 12)
+    with pytest.raises(ValueError, match="whole blocks"):
+        AgentBlockReplayBuffer(100, observation_space, action_space, "cpu", n_envs=10, n_agents=4, state_space=state_space)
+
+
+def test_recurrent_buffer_samples_windows_of_whole_blocks():
+    observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
+    buffer = AgentBlockSequenceReplayBuffer(
+        20 * 6, observation_space, action_space, "cpu", 6, hidden_size=4, n_agents=3, state_space=spaces.Box(-1, 1, (2,))
+    )
+    fill_blocks(buffer, 27)
+    data = buffer.sample_block_windows(300, 6)
+    assert data.observations.shape == (6, 300, 3, 3) and data.actor_states.shape == (300, 3, 4)
+    times, flows, agents = data.observations.unbind(-1)
+    assert torch.all(times.diff(dim=0) == 1)  # consecutive steps, never across the write position (7)
+    assert times.min() >= 7 and times.max() <= 26
+    assert torch.all(flows == flows[:1, :, :1]) and torch.equal(agents, torch.arange(3.0).expand(6, 300, 3))
+    assert torch.equal(data.states, data.observations[:, :, 0, :2])
+    assert torch.equal(data.episode_starts, (times % 5 == 0).float())
+    assert torch.equal(data.actor_states[..., 0], times[0] * 10 + agents[0])  # each agent's state at the window start
+    assert buffer.critic_states.shape[-1] == 0  # the centralised critic is feed-forward

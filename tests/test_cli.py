@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import CONFIGS, SMALL_ID, SMALL_MARL_ID, user_error
 from stable_baselines3 import TD3
 from torch import nn
 
@@ -19,19 +20,17 @@ from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.experiments import config, env_factory, evaluation, training, zoo
 
-CONFIGS = Path(__file__).parents[1] / "sb3_convection" / "zoo_configs"
-SMALL = "sb3_convection/RBCSmall-v0"
-ENV_IDS = ("sb3_convection/RBC-v0", SMALL)
+ENV_IDS = ("sb3_convection/RBC-v0", SMALL_ID)
 MARL = "sb3_convection/RBCMarl-v0"
-SMALL_MARL = "sb3_convection/RBCMarlSmall-v0"
 MARL_RUN = "sb3_convection-RBCMarlSmall-v0_1"
 RUN = "sb3_convection-RBCSmall-v0_1"
 # short runs: uncompiled solver, 120 timesteps (30 steps of 4 environments), quiet
-QUICK = ["--env", SMALL, "--seed", "0", "-n", "120", "--env-kwargs", "compile:False", "--num-threads", "1", "--verbose", "0"]
+QUICK = ["--env", SMALL_ID, "--seed", "0", "-n", "120", "--env-kwargs", "compile:False"]
+QUICK += ["--num-threads", "1", "--verbose", "0"]
 
 
 def small_env_id(algo: str) -> str:
-    return SMALL_MARL if algo == "maddpg" else SMALL
+    return SMALL_MARL_ID if algo == "maddpg" else SMALL_ID
 
 
 def train_small(algo: str, log_folder: Path, *extra: str) -> Path:
@@ -55,7 +54,7 @@ def test_train_writes_the_model_config_checkpoints_and_logs(td3_run):
     assert saved["env_kwargs"] == {"compile": False}
     assert saved["noise_type"] == "decaying-normal" and saved["policy"] == "MlpPolicy"
     args = yaml.safe_load((params / "args.yml").read_text())
-    assert (args["algo"], args["env"], args["seed"], args["n_timesteps"]) == ("td3", SMALL, 0, 120)
+    assert (args["algo"], args["env"], args["seed"], args["n_timesteps"]) == ("td3", SMALL_ID, 0, 120)
     assert "--algo td3" in (params / "command.txt").read_text()
     for name in ("rl_model_60_steps.zip", "rl_model_120_steps.zip", "best_model.zip", "evaluations.npz", "monitor.csv"):
         assert (td3_run / name).is_file(), name
@@ -66,7 +65,7 @@ def test_train_writes_the_model_config_checkpoints_and_logs(td3_run):
 
 
 def test_evaluate_writes_the_metrics_as_json(td3_run):
-    result = evaluation.main(["--algo", "td3", "--env", SMALL, "-f", str(td3_run.parents[1])])
+    result = evaluation.main(["--algo", "td3", "--env", SMALL_ID, "-f", str(td3_run.parents[1])])
     saved = json.loads((td3_run / "sb3_convection-RBCSmall-v0.evaluation.json").read_text())
     assert saved == result
     assert saved["model"] == str(td3_run / "sb3_convection-RBCSmall-v0.zip")
@@ -81,19 +80,19 @@ def test_evaluate_writes_the_metrics_as_json(td3_run):
 
 def test_evaluate_finds_checkpoints_and_writes_where_asked(td3_run, tmp_path):
     output = tmp_path / "checkpoint.json"
-    argv = ["--algo", "td3", "--env", SMALL, "-f", str(td3_run.parents[1]), "--load-last-checkpoint", "-o", str(output)]
+    argv = ["--algo", "td3", "--env", SMALL_ID, "-f", str(td3_run.parents[1]), "--load-last-checkpoint", "-o", str(output)]
     evaluation.main(argv)
     assert json.loads(output.read_text())["model"] == str(td3_run / "rl_model_120_steps.zip")
     with pytest.raises(FileNotFoundError, match="rl_model_7_steps"):
-        evaluation.find_model(td3_run.parents[1], "td3", SMALL, load_checkpoint=7)
+        evaluation.find_model(td3_run.parents[1], "td3", SMALL_ID, load_checkpoint=7)
 
 
 def test_run_folders_are_numbered_after_the_largest(tmp_path):
     for name in ("sb3_convection-RBCSmall-v0_1", "sb3_convection-RBCSmall-v0_7", "sb3_convection-RBC-v0_9", "other_12"):
         (tmp_path / name).mkdir()
-    assert training.latest_run_id(tmp_path, SMALL) == 7
+    assert training.latest_run_id(tmp_path, SMALL_ID) == 7
     assert training.latest_run_id(tmp_path, "sb3_convection/RBC-v0") == 9
-    assert training.latest_run_id(tmp_path / "missing", SMALL) == 0
+    assert training.latest_run_id(tmp_path / "missing", SMALL_ID) == 0
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +107,7 @@ def test_conv_td3_trains_and_evaluates(conv_td3_run):
 
     model = ConvTD3.load(conv_td3_run / "sb3_convection-RBCSmall-v0.zip")
     assert model.policy_class.__name__ == "RecurrentTD3Policy" and model.num_timesteps == 120
-    result = evaluation.main(["--algo", "conv_td3", "--env", SMALL, "-f", str(conv_td3_run.parents[1])])
+    result = evaluation.main(["--algo", "conv_td3", "--env", SMALL_ID, "-f", str(conv_td3_run.parents[1])])
     assert result["episodes"][0]["length"] == 50 and np.isfinite(result["mean_nusselt"])
 
 
@@ -165,16 +164,6 @@ def test_bad_hyperparameters_are_rejected_by_name(tmp_path, algo, change, named)
         config.load_hyperparameters(algo, env_id, config_file)
 
 
-def user_error(capsys, function, *args) -> str:
-    """The one line a command prints for a user's mistake (status 2, no traceback)."""
-    with pytest.raises(SystemExit) as exit_info:
-        function(*args)
-    assert exit_info.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    return lines[0]
-
-
 def test_the_command_line_rejects_an_unknown_key_before_creating_a_run(tmp_path, capsys):
     assert "learning_rat" in user_error(capsys, train_small, "td3", tmp_path, "-params", "learning_rat:0.1")
     with pytest.raises(ValueError, match="no section 'CartPole-v1'"):
@@ -189,7 +178,7 @@ def test_an_unknown_environment_keyword_is_named(tmp_path, capsys):
 
 
 def test_schedules_and_python_strings_are_read_as_in_the_zoo():
-    env = make_convection_vec_env(SMALL, 1, compile=False)
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False)
     section = {
         "policy": "MlpPolicy",
         "n_timesteps": 10,
@@ -252,14 +241,14 @@ def test_the_conv_td3_config_holds_the_papers_hyperparameters():
     table_2 = {"zero_mean_coef": 2.0, "spatial_smoothness_coef": 0.02, "temporal_smoothness_coef": 0.025, "energy_coef": 0.1}
     section_3 = {"n_timesteps": 350 * 200, "sequence_length": 16, "burn_in": 4, "policy": "CnnGruPolicy"}
     assert {key: paper[key] for key in {**table_1, **table_2, **section_3}} == {**table_1, **table_2, **section_3}
-    kwargs = config.model_kwargs("conv_td3", paper, make_convection_vec_env(SMALL, 1, compile=False))
+    kwargs = config.model_kwargs("conv_td3", paper, make_convection_vec_env(SMALL_ID, 1, compile=False))
     assert kwargs["policy_kwargs"]["hidden_size"] == 64
 
 
 def test_other_gymnasium_environments_train_on_sb3_vec_envs_but_are_not_evaluated():
     env = env_factory.make_env("Pendulum-v1", 2, 0, {})
     assert type(env).__name__ == "DummyVecEnv" and env_factory.episode_length(env) == 200
-    assert env_factory.episode_length(make_convection_vec_env(SMALL, 2, compile=False)) == 50
+    assert env_factory.episode_length(make_convection_vec_env(SMALL_ID, 2, compile=False)) == 50
     with pytest.raises(ValueError, match="Pendulum-v1 is not a convection environment"):
         evaluation.main(["--algo", "td3", "--env", "Pendulum-v1", "--debug"])
 
@@ -273,7 +262,7 @@ MADDPG_RUNS = {"stack 4": ["frame_stack:4", "learning_starts:100"], "GRU": ["pol
 @pytest.fixture(scope="module", params=sorted(MADDPG_RUNS))
 def maddpg_run(request, tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("logs")
-    argv = ["--algo", "maddpg", "--env", SMALL_MARL, *MARL_QUICK, "-f", str(folder), "--no-progress"]
+    argv = ["--algo", "maddpg", "--env", SMALL_MARL_ID, *MARL_QUICK, "-f", str(folder), "--no-progress"]
     periodic = ["--eval-freq", "100", "--eval-episodes", "1", "--save-freq", "100"]
     run = training.main([*argv, *periodic, "-params", *MADDPG_RUNS[request.param]])
     assert run == folder / "maddpg" / MARL_RUN
@@ -299,7 +288,7 @@ def test_maddpg_trains_on_the_multi_agent_vec_env(maddpg_run):
 
 
 def test_maddpg_evaluates_one_flow_with_every_agent(maddpg_run):
-    result = evaluation.main(["--algo", "maddpg", "--env", SMALL_MARL, "-f", str(maddpg_run.parents[1])])
+    result = evaluation.main(["--algo", "maddpg", "--env", SMALL_MARL_ID, "-f", str(maddpg_run.parents[1])])
     assert json.loads((maddpg_run / "sb3_convection-RBCMarlSmall-v0.evaluation.json").read_text()) == result
     assert result["env_kwargs"] == {"compile": False, "episode_length": 10}  # read back from the run's config
     episode = result["episodes"][0]
@@ -372,5 +361,5 @@ def test_the_maddpg_config_holds_the_papers_hyperparameters():
 
 
 def test_the_zoo_route_refuses_the_multi_agent_vec_env(capsys):
-    argv = ["--zoo", "--algo", "maddpg", "--env", SMALL_MARL, "-n", "10"]
+    argv = ["--zoo", "--algo", "maddpg", "--env", SMALL_MARL_ID, "-n", "10"]
     assert "rl-zoo3 cannot build" in user_error(capsys, training.main, argv)

@@ -2,6 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import NO_PENALTIES, SMALL, trainable
 from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -9,17 +10,10 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 
 import sb3_convection  # noqa: F401  (registers the environments)
+from sb3_convection.common.recurrent.windows import window_features
 from sb3_convection.common.torch_layers import FlowCnnExtractor
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import RBCEnv, make_convection_vec_env
-from sb3_convection.common.recurrent.windows import window_features
-
-SMALL = {"nx": 48, "ny": 32, "compile": False}
-NO_PENALTIES = {"zero_mean_coef": 0.0, "spatial_smoothness_coef": 0.0, "temporal_smoothness_coef": 0.0, "energy_coef": 0.0}
-
-
-def trainable(module: torch.nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
 @pytest.mark.parametrize(("policy", "count"), [("CnnPolicy", 441_066), ("CnnGruPolicy", 315_946)])
@@ -157,11 +151,40 @@ def test_learns_saves_loads_and_resumes(policy, tmp_path):
     assert loaded.num_timesteps == 160
 
 
+def episode_actions(model, env: gym.Env, carry_state: bool) -> tuple[np.ndarray, float]:
+    """A deterministic episode's actions and return, the recurrent state carried from step to step or reset at each."""
+    observation, _ = env.reset()
+    state, start, done, actions, total = None, np.ones(1, dtype=bool), False, [], 0.0
+    while not done:
+        action, state = model.predict(observation, state=state, episode_start=start, deterministic=True)
+        start = np.zeros(1, dtype=bool) if carry_state else np.ones(1, dtype=bool)
+        observation, reward, terminated, truncated, _ = env.step(action)
+        actions.append(action)
+        total, done = total + float(reward), terminated or truncated
+    return np.stack(actions), total
+
+
 def test_evaluate_policy_with_a_recurrent_model():
     env = Monitor(RBCEnv(**SMALL, episode_length=3))
-    model = ConvTD3("CnnGruPolicy", env, buffer_size=100, learning_starts=16)
-    mean_reward, _ = evaluate_policy(model, env, n_eval_episodes=2)
-    assert np.isfinite(mean_reward)
+    model = ConvTD3("CnnGruPolicy", env, buffer_size=100, learning_starts=16, seed=0)
+    observation, _ = env.reset()
+    # predict reads the state it is given: another state gives another action, an episode start none
+    first, state = model.predict(observation, deterministic=True)
+    kept, _ = model.predict(observation, state=state, episode_start=np.zeros(1, bool), deterministic=True)
+    other, _ = model.predict(observation, state=-state, episode_start=np.zeros(1, bool), deterministic=True)
+    restarted, _ = model.predict(observation, state=-state, episode_start=np.ones(1, bool), deterministic=True)
+    assert not np.allclose(kept, first, rtol=0, atol=1e-4) and not np.allclose(other, kept, rtol=0, atol=1e-4)
+    assert np.allclose(restarted, first, rtol=0, atol=1e-6)
+    taken = []  # the actions evaluate_policy takes, step by step
+    mean_reward, _ = evaluate_policy(model, env, 2, callback=lambda local, _: taken.append(local["actions"][0]))
+    carried, carried_return = episode_actions(model, env, carry_state=True)
+    forgotten, _ = episode_actions(model, env, carry_state=False)
+    # evaluate_policy carries the state through each episode (both episodes start alike, from the baseline),
+    # and forgetting it acts otherwise after the first step
+    assert np.allclose(np.stack(taken), np.concatenate([carried, carried]), rtol=0, atol=1e-6)
+    assert mean_reward == pytest.approx(carried_return, abs=1e-6)  # Monitor rounds returns to 6 decimals
+    assert np.allclose(carried[0], forgotten[0], rtol=0, atol=1e-6)
+    assert all(np.abs(carried[t] - forgotten[t]).max() > 1e-3 for t in (1, 2))
 
 
 def test_bad_recurrent_settings_are_rejected():
@@ -180,10 +203,24 @@ def test_feature_extractor_works_with_stock_td3():
         buffer_size=100,
         learning_starts=4,
         batch_size=4,
+        seed=0,
         policy_kwargs={"features_extractor_class": FlowCnnExtractor, "normalize_images": False},
     )
+    extractors = {"actor": model.actor.features_extractor, "critic": model.critic.features_extractor}
+    assert all(isinstance(extractor, FlowCnnExtractor) for extractor in extractors.values())
+    # it acts through the extractor, on the observation as it is (float fields, not rescaled as images)
+    observations = torch.as_tensor(np.stack([env.reset(seed=0)[0], env.reset(seed=0)[0][:, :, ::-1].copy()]))
+    with torch.no_grad():
+        actions = model.actor(observations)
+        assert torch.allclose(actions, model.actor.mu(extractors["actor"](observations)))
+    assert not torch.allclose(actions[0], actions[1], rtol=0, atol=1e-4)  # the mirrored flow: other features
+    before = {name: [p.detach().clone() for p in extractor.parameters()] for name, extractor in extractors.items()}
     model.learn(8)
-    assert isinstance(model.actor.features_extractor, FlowCnnExtractor)
+    assert model._n_updates >= 4
+    # the updates train the extractors: the actor's through the actor loss, the critic's through the TD loss
+    for name, extractor in extractors.items():
+        changed = [not torch.equal(p, q) for p, q in zip(before[name], extractor.parameters(), strict=True)]
+        assert all(changed), f"the {name}'s extractor kept {changed.count(False)} of its tensors"
 
 
 def test_window_features_reuse_the_following_observation_only_where_it_is_the_next_one():

@@ -2,6 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3 import TD3
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -9,8 +10,6 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import sb3_convection  # noqa: F401  (registers the environments)
 from sb3_convection.envs import ConvectionVecEnv, RBCEnv, make_convection_vec_env
 from sb3_convection.physics import RBCConfig, load_baseline, nusselt
-
-SMALL = {"nx": 48, "ny": 32, "compile": False}
 
 
 def small_env(**kwargs) -> RBCEnv:

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from conftest import SMALL
 from stable_baselines3 import TD3
 
 from sb3_convection.envs import (
@@ -10,8 +11,6 @@ from sb3_convection.envs import (
     ZeroController,
     evaluate_controller,
 )
-
-SMALL = {"nx": 48, "ny": 32, "compile": False}
 
 
 def test_zero_controller_keeps_the_uncontrolled_steady_state():

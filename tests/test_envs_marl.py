@@ -1,13 +1,12 @@
 import numpy as np
 import pytest
+from conftest import SMALL
 from pettingzoo.test import parallel_api_test
 from stable_baselines3 import TD3
 
 from sb3_convection.common import make_supersuit_vec_env
 from sb3_convection.envs import make_marl_vec_env, rbc_marl_v0
 from sb3_convection.envs.marl import patch_columns
-
-SMALL = {"nx": 48, "ny": 32, "compile": False}
 
 
 def test_patches_cover_three_segments_centred_with_periodic_wrap():
@@ -114,6 +113,14 @@ def test_native_vec_env_truncation_terminal_state_and_global_states():
 
 def test_stock_td3_accepts_the_seeded_supersuit_adapter():
     # SuperSuit's own SB3 wrapper has no seed(): an algorithm built with seed= fails on it
-    venv = make_supersuit_vec_env(rbc_marl_v0.parallel_env(**SMALL, episode_length=2), seed=0)
+    def adapter(seed: int):
+        return make_supersuit_vec_env(rbc_marl_v0.parallel_env(**SMALL, episode_length=2, random_shift=True), seed=seed)
+
+    first = {seed: adapter(seed).reset() for seed in (0, 7)}
+    assert not np.array_equal(first[0], first[7])  # the seed picks the random shift of the first flow
+    venv = adapter(7)
     model = TD3("MlpPolicy", venv, learning_starts=10, buffer_size=100, batch_size=4, seed=0, policy_kwargs={"net_arch": [8]})
     model.learn(30)
+    assert model.num_timesteps == 30 and model.replay_buffer.pos == 3 and model._n_updates > 0
+    # TD3's seed= reached the adapter: training started from seed 0's flow, not from the 7 it was made with
+    assert np.array_equal(model.replay_buffer.observations[0], first[0])

@@ -2,24 +2,19 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import NO_PENALTIES, SMALL, trainable
 from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecFrameStack
 
 from sb3_convection.common import make_supersuit_vec_env
-from sb3_convection.common.buffers import AgentBlockReplayBuffer, AgentBlockSequenceReplayBuffer
+from sb3_convection.common.buffers import AgentBlockSequenceReplayBuffer
 from sb3_convection.envs import RBCEnv, make_marl_vec_env, rbc_marl_v0
 from sb3_convection.envs.marl import agent_patches, patch_columns
 from sb3_convection.maddpg import MADDPG
 
-SMALL = {"nx": 48, "ny": 32, "compile": False}
-NO_PENALTIES = {"zero_mean_coef": 0.0, "spatial_smoothness_coef": 0.0, "temporal_smoothness_coef": 0.0, "energy_coef": 0.0}
 LOSSES = ("critic_loss", "actor_loss", "zero_mean_loss", "spatial_smoothness_loss", "temporal_smoothness_loss", "energy_loss")
-
-
-def trainable(module: torch.nn.Module) -> int:
-    return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
 def small_env(kind: str = "native", n_flows: int = 2, episode_length: int = 10, seed: int = 0) -> VecEnv:
@@ -69,62 +64,6 @@ def test_execution_is_decentralised(policy):
         other_state[3] = 0.0
         new_actions, _ = model.predict(observations, state=other_state, deterministic=True)
         assert (new_actions[:, 0] != actions[:, 0]).tolist() == [row == 3 for row in range(env.num_envs)]
-
-
-def fill_blocks(buffer, steps: int, episode_length: int = 5) -> None:
-    """Observations encode (time, flow, agent) and global states (time, flow), so samples can be traced back."""
-    n_flows, n_agents = buffer.n_flows, buffer.n_agents
-    for t in range(steps):
-        flows, agents = np.divmod(np.arange(n_flows * n_agents), n_agents)
-        obs = np.stack([np.full(n_flows * n_agents, t), flows, agents], axis=1).astype(np.float32)
-        states = np.stack([np.full(n_flows, t), np.arange(n_flows)], axis=1).astype(np.float32)
-        buffer.set_global_states(states, states + 0.5)
-        if isinstance(buffer, AgentBlockSequenceReplayBuffer):
-            starts = np.full(n_flows * n_agents, float(t % episode_length == 0))
-            hidden = obs[:, :1] * 10 + obs[:, 2:] + np.zeros((1, buffer.hidden_size), np.float32)
-            buffer.set_recurrent_inputs(hidden, np.zeros((n_flows * n_agents, 0), np.float32), starts)
-        done = np.full(n_flows * n_agents, (t + 1) % episode_length == 0)
-        buffer.add(obs, obs + 0.5, obs[:, 2:] / 10, obs[:, 0] + obs[:, 2] / 100, done, [{}] * len(done))
-
-
-def test_every_sampled_block_holds_the_agents_of_one_flow_and_step():
-    observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
-    state_space = spaces.Box(-np.inf, np.inf, (2,))
-    buffer = AgentBlockReplayBuffer(
-        20 * 12, observation_space, action_space, "cpu", n_envs=12, n_agents=4, state_space=state_space, seed=0
-    )
-    fill_blocks(buffer, 27)  # full and wrapped
-    data = buffer.sample_blocks(400)
-    assert data.observations.shape == (400, 4, 3) and data.states.shape == (400, 2) and data.rewards.shape == (400, 4)
-    times, flows, agents = data.observations.unbind(-1)
-    assert torch.all(times == times[:, :1]) and torch.all(flows == flows[:, :1])  # one flow, one step per block
-    assert torch.equal(agents, torch.arange(4.0).expand(400, 4))  # all agents, in order
-    assert torch.equal(data.states, data.observations[:, 0, :2]) and torch.equal(data.next_states, data.states + 0.5)
-    assert torch.equal(data.actions[..., 0], agents / 10) and torch.allclose(data.rewards, times + agents / 100)
-    assert torch.equal(data.next_observations, data.observations + 0.5)
-    assert set(times.unique().tolist()) == set(range(7, 27)) and set(flows.unique().tolist()) == {0, 1, 2}
-    with pytest.raises(RuntimeError, match="set_global_states"):
-        buffer.add(np.zeros((12, 3)), np.zeros((12, 3)), np.zeros((12, 1)), np.zeros(12), np.zeros(12), [{}] * 12)
-    with pytest.raises(ValueError, match="whole blocks"):
-        AgentBlockReplayBuffer(100, observation_space, action_space, "cpu", n_envs=10, n_agents=4, state_space=state_space)
-
-
-def test_recurrent_buffer_samples_windows_of_whole_blocks():
-    observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
-    buffer = AgentBlockSequenceReplayBuffer(
-        20 * 6, observation_space, action_space, "cpu", 6, hidden_size=4, n_agents=3, state_space=spaces.Box(-1, 1, (2,))
-    )
-    fill_blocks(buffer, 27)
-    data = buffer.sample_block_windows(300, 6)
-    assert data.observations.shape == (6, 300, 3, 3) and data.actor_states.shape == (300, 3, 4)
-    times, flows, agents = data.observations.unbind(-1)
-    assert torch.all(times.diff(dim=0) == 1)  # consecutive steps, never across the write position (7)
-    assert times.min() >= 7 and times.max() <= 26
-    assert torch.all(flows == flows[:1, :, :1]) and torch.equal(agents, torch.arange(3.0).expand(6, 300, 3))
-    assert torch.equal(data.states, data.observations[:, :, 0, :2])
-    assert torch.equal(data.episode_starts, (times % 5 == 0).float())
-    assert torch.equal(data.actor_states[..., 0], times[0] * 10 + agents[0])  # each agent's state at the window start
-    assert buffer.critic_states.shape[-1] == 0  # the centralised critic is feed-forward
 
 
 def test_supersuit_and_native_vec_envs_give_the_same_global_states():

@@ -7,14 +7,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import CONFIGS, SMALL_ID, SMALL_MARL_ID
 
 optuna = pytest.importorskip("optuna", reason="Optuna is in the optional extra 'zoo'")
 
 from sb3_convection.experiments import config, env_factory, hyperparams_opt  # noqa: E402
 
-CONFIGS = Path(__file__).parents[1] / "sb3_convection" / "zoo_configs"
-SMALL = "sb3_convection/RBCSmall-v0"
-ENV_IDS = {"conv_td3": SMALL, "recurrent_ppo": SMALL, "maddpg": "sb3_convection/RBCMarlSmall-v0"}
+ENV_IDS = {"conv_td3": SMALL_ID, "recurrent_ppo": SMALL_ID, "maddpg": SMALL_MARL_ID}
 
 
 @pytest.mark.parametrize("algo", sorted(hyperparams_opt.HYPERPARAMS_SAMPLER))
@@ -53,7 +52,7 @@ def test_the_zoo_finds_the_samplers():
 def test_two_processes_add_their_trials_to_one_shared_study(tmp_path):
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     # ConvTD3 without its GRU, no update in 40 timesteps: each trial is collection and one 10-step evaluation
-    command = [sys.executable, "-m", "sb3_convection.train", "--algo", "conv_td3", "--env", SMALL, "-n", "40"]
+    command = [sys.executable, "-m", "sb3_convection.train", "--algo", "conv_td3", "--env", SMALL_ID, "-n", "40"]
     command += ["--env-kwargs", "compile:False", "episode_length:10", "-params", "policy:CnnPolicy", "policy_kwargs:None"]
     command += ["--eval-episodes", "1", "-f", str(tmp_path / "logs"), "-optimize", "--n-trials", "1"]
     command += ["--storage", storage, "--study-name", "shared", "--num-threads", "1"]
@@ -77,7 +76,7 @@ def test_optimize_refuses_an_algorithm_without_a_sampler_and_a_non_convection_en
     from sb3_convection.experiments import training
 
     monkeypatch.setitem(sys.modules, "rl_zoo3.hyperparams_opt", None)  # as without rl-zoo3
-    argv = ["--algo", "td3", "--env", SMALL, "-optimize", "--n-trials", "1", "-f", str(tmp_path)]
+    argv = ["--algo", "td3", "--env", SMALL_ID, "-optimize", "--n-trials", "1", "-f", str(tmp_path)]
     with pytest.raises(SystemExit):
         training.main(argv)
     assert "no hyperparameter sampler for td3" in capsys.readouterr().err

@@ -8,6 +8,7 @@ import torch
 from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig
 from sb3_convection.physics.diagnostics import (
+    HALF_HEIGHT,
     kinetic_energy,
     local_nusselt,
     nusselt,
@@ -19,7 +20,7 @@ from sb3_convection.physics.diagnostics import (
     segment_weights,
     wall_nusselt_profiles,
 )
-from sb3_convection.physics.grid import cell_centres_x
+from sb3_convection.physics.grid import cell_centres_x, cell_centres_y
 from sb3_convection.physics.initial_conditions import conduction_state
 from sb3_convection.physics.solver import BoussinesqSolver
 
@@ -68,6 +69,13 @@ def test_wall_and_volume_nusselt_numbers_of_conduction():
     assert nusselt_top(state, config)[1].item() == pytest.approx(0.5)
 
 
+def _heat_and_moment(state, config: RBCConfig) -> tuple[float, float]:
+    """The stored heat ``<T>`` and its first moment ``<y T>`` (volume means), from the temperature field alone."""
+    temperature = state.temperature
+    y = cell_centres_y(config)[:, None]
+    return temperature.mean((-2, -1)).item(), (y * temperature).mean((-2, -1)).item()
+
+
 def test_the_volume_nusselt_number_is_the_wall_one_in_a_steady_state_and_not_in_a_transient():
     config = RBCConfig()
     steady = load_baseline(config)
@@ -77,9 +85,22 @@ def test_the_volume_nusselt_number_is_the_wall_one_in_a_steady_state_and_not_in_
     assert nusselt_volume(steady, config).item() == pytest.approx(wall, rel=1e-7)
     solver = BoussinesqSolver(config, 1, dtype=torch.float64, state=steady)
     solver.set_bottom_temperature(config.t_bottom + 0.5 * torch.sin(cell_centres_x(config)))
-    solver.advance(1.0)  # the heat stored in the fluid changes: the three differ
+    h = 0.01  # the rates of change from the fields a step h either side of t = 1
+    solver.advance(1.0 - h)
+    before = _heat_and_moment(solver.state, config)
+    solver.advance(h)  # the heat stored in the fluid changes: the three differ
     bottom, top, volume = (f(solver.state, config).item() for f in (nusselt_bottom, nusselt_top, nusselt_volume))
+    solver.advance(h)
+    after = _heat_and_moment(solver.state, config)
+    heat_rate, moment_rate = ((later - earlier) / (2 * h) for earlier, later in zip(before, after, strict=True))
     assert abs(bottom - top) > 1e-3 and min(bottom, top) < volume < max(bottom, top)
+    # what the walls let in and out is what the fluid stores: d<T>/dt ly = J_bottom - J_top
+    scale = HALF_HEIGHT / (config.kappa * config.delta_t)  # a flux in Nusselt units
+    assert bottom - top == pytest.approx(scale * config.ly * heat_rate, rel=1e-3)
+    # and the volume mean of the flux J is the walls' mean plus the rate of change of the moment <y T>
+    # (-<y dJ/dy> summed by parts), so it is not (bottom + top) / 2, nor any other mean of the walls
+    assert volume - (bottom + top) / 2 == pytest.approx(scale * moment_rate, rel=1e-2)
+    assert abs(scale * moment_rate) > 5e-4
 
 
 def test_kinetic_energy_of_a_uniform_stream():

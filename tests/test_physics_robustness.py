@@ -5,6 +5,7 @@ import pickle
 
 import pytest
 import torch
+from conftest import assert_compiled_whole
 
 from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
@@ -176,10 +177,14 @@ def test_wrong_state_shape_is_rejected(small_config):
         BoussinesqSolver(small_config, 1, state=state)
 
 
-def test_a_compiled_solver_pickles_and_keeps_stepping(small_config):
+@pytest.mark.filterwarnings("error:torch.compile failed")  # the solver's fallback to eager fails the test
+def test_a_compiled_solver_pickles_and_keeps_stepping(small_config, compile_counters):
     solver = BoussinesqSolver(small_config, 2, compile=True, state=load_baseline(small_config))
     copy = pickle.loads(pickle.dumps(solver))
     assert copy.compiled
-    for each in (solver, copy):
-        each.advance(0.5)
+    # the copy steps first: the graphs counted are those of the step functions it rebuilt for itself
+    copy.advance(0.5)
+    assert_compiled_whole(compile_counters, graphs=2)
+    solver.advance(0.5)
+    assert copy.compiled and solver.compiled
     assert torch.equal(copy.state.u, solver.state.u)

@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+from conftest import assert_compiled_whole
 
 from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
@@ -138,7 +139,8 @@ def test_float32_and_float64_agree_on_steady_nusselt(small_config):
     assert results[0] == pytest.approx(results[1], rel=1e-3)
 
 
-def test_compiled_step_matches_eager(small_config):
+@pytest.mark.filterwarnings("error:torch.compile failed")  # the solver's fallback to eager fails the test
+def test_compiled_step_matches_eager(small_config, compile_counters):
     config = small_config
     state = load_baseline(config)
     eager = BoussinesqSolver(config, 2, dtype=torch.float32, state=state)
@@ -148,6 +150,9 @@ def test_compiled_step_matches_eager(small_config):
         solver.set_bottom_temperature(profile)
         solver.advance(1.5)
     torch.testing.assert_close(compiled.state.scalars, eager.state.scalars, rtol=0, atol=1e-5)
+    # the match says nothing where the compiled solver ran eagerly: it ran two graphs, the plan and the step
+    assert compiled.compiled
+    assert_compiled_whole(compile_counters, graphs=2)
 
 
 def test_fixed_step_takes_the_paper_substeps(small_config):

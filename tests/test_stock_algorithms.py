@@ -4,13 +4,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL_ID
 from sb3_contrib import RecurrentPPO
 from stable_baselines3 import A2C, PPO, SAC, TD3
 
 import sb3_convection  # noqa: F401  (registers the environments)
 from sb3_convection.common.torch_layers import ConvEncoder, FlowCnnExtractor, LocalPatchExtractor
 
-SMALL = "sb3_convection/RBCSmall-v0"
 ON_POLICY = {PPO: "CnnPolicy", A2C: "CnnPolicy", RecurrentPPO: "CnnLstmPolicy"}
 OFF_POLICY = {TD3: "CnnPolicy", SAC: "CnnPolicy"}
 
@@ -23,7 +23,7 @@ def first_convolution(model) -> torch.nn.Conv2d:
 @pytest.mark.parametrize("extractor", [FlowCnnExtractor, ConvEncoder])
 @pytest.mark.parametrize("algorithm", [*ON_POLICY, *OFF_POLICY], ids=lambda cls: cls.__name__)
 def test_stock_algorithms_build_and_learn_with_the_extractors(algorithm, extractor):
-    env = gym.make(SMALL, compile=False, episode_length=8)
+    env = gym.make(SMALL_ID, compile=False, episode_length=8)
     policy = {**ON_POLICY, **OFF_POLICY}[algorithm]
     kwargs = (
         {"n_steps": 8, "batch_size": 8} if algorithm in (PPO, RecurrentPPO) else {"n_steps": 8} if algorithm is A2C else {}

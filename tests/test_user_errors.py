@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
+from conftest import SMALL_ID, SMALL_MARL_ID, user_error
 from stable_baselines3 import TD3
 
 from sb3_convection.conv_td3 import ConvTD3
@@ -16,19 +17,8 @@ from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.experiments import config, env_factory, evaluation, training
 
 ROOT = Path(__file__).parents[1]
-SMALL = "sb3_convection/RBCSmall-v0"
 ENV_NAME = "sb3_convection-RBCSmall-v0"
-QUICK = ["--algo", "td3", "--env", SMALL, "--seed", "0", "-n", "8", "--env-kwargs", "compile:False", "--verbose", "0"]
-
-
-def user_error(capsys, function, argv: list[str]) -> str:
-    """The one line a command prints for a user's mistake (status 2, no traceback)."""
-    with pytest.raises(SystemExit) as exit_info:
-        function(argv)
-    assert exit_info.value.code == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    return lines[0]
+QUICK = ["--algo", "td3", "--env", SMALL_ID, "--seed", "0", "-n", "8", "--env-kwargs", "compile:False", "--verbose", "0"]
 
 
 @pytest.mark.parametrize(
@@ -63,7 +53,7 @@ def test_a_start_that_fails_after_the_environment_is_built_removes_its_run_folde
 
 
 def test_the_replay_buffer_size_counts_observations_twice():
-    env = make_convection_vec_env(SMALL, 1, compile=False)  # 4 x 16 x 24 float32 observations, 10 actions
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False)  # 4 x 16 x 24 float32 observations, 10 actions
     expected = 100 * (2 * 4 * 16 * 24 * 4 + 10 * 4 + 12)
     assert config.replay_buffer_bytes("td3", {"buffer_size": 100}, env) == expected
     assert config.replay_buffer_bytes("ppo", {}, env) == 0
@@ -85,7 +75,7 @@ def test_convection_task_fields_are_checked_for_type_and_range():
 
 
 def test_complex_and_non_numeric_actions_are_refused_like_nan():
-    env = gym.make(SMALL, compile=False)
+    env = gym.make(SMALL_ID, compile=False)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="actions must be real"):
         env.step(np.full(10, 0.1 + 0.2j))
@@ -119,34 +109,36 @@ def make_run(folder: Path, run_id: int, model: TD3 | None, frame_stack: int | No
 
 def test_evaluate_takes_the_latest_run_with_a_model_and_stacks_frames(tmp_path):
     # run 1 trained on 2 stacked frames; run 2 failed to start and has no model
-    env = env_factory.make_env(SMALL, 1, 0, {"compile": False}, frame_stack=2)
+    env = env_factory.make_env(SMALL_ID, 1, 0, {"compile": False}, frame_stack=2)
     assert env.observation_space.shape == (8, 16, 24)
     run = make_run(tmp_path, 1, TD3("MlpPolicy", env, buffer_size=10, seed=0, device="cpu"), frame_stack=2)
     make_run(tmp_path, 2, None)
-    assert evaluation.find_model(tmp_path, "td3", SMALL) == run / f"{ENV_NAME}.zip"
-    result = evaluation.main(["--algo", "td3", "--env", SMALL, "-f", str(tmp_path)])
+    assert evaluation.find_model(tmp_path, "td3", SMALL_ID) == run / f"{ENV_NAME}.zip"
+    result = evaluation.main(["--algo", "td3", "--env", SMALL_ID, "-f", str(tmp_path)])
     assert result["model"] == str(run / f"{ENV_NAME}.zip") and result["episodes"][0]["length"] == 5
     env.close()
 
 
 def test_evaluate_refuses_another_algorithms_model_and_stochastic_deterministic_actors(tmp_path, capsys):
-    env = make_convection_vec_env(SMALL, 1, compile=False)
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False)
     ConvTD3("MlpPolicy", env, buffer_size=10, seed=0, device="cpu").save(tmp_path / "conv_td3.zip")
     TD3("MlpPolicy", env, buffer_size=10, seed=0, device="cpu").save(tmp_path / "td3.zip")
     assert evaluation.saved_algorithm(tmp_path / "conv_td3.zip") == "conv_td3"  # the policy class is TD3's
     assert evaluation.saved_algorithm(tmp_path / "td3.zip") == "td3"
-    message = user_error(capsys, evaluation.main, ["--algo", "td3", "--env", SMALL, "--model", str(tmp_path / "conv_td3.zip")])
+    message = user_error(
+        capsys, evaluation.main, ["--algo", "td3", "--env", SMALL_ID, "--model", str(tmp_path / "conv_td3.zip")]
+    )
     assert "saved by conv_td3" in message and "--algo conv_td3" in message
     for algo in ("td3", "conv_td3", "maddpg"):
         message = user_error(capsys, evaluation.main, ["--algo", algo, "--model", str(tmp_path / "td3.zip"), "--stochastic"])
         assert "deterministic" in message
-    message = user_error(capsys, evaluation.main, ["--algo", "td3", "--env", SMALL, "-f", str(tmp_path / "none")])
+    message = user_error(capsys, evaluation.main, ["--algo", "td3", "--env", SMALL_ID, "-f", str(tmp_path / "none")])
     assert "no run of td3" in message
     env.close()
 
 
 def test_the_monitor_header_names_the_environment(tmp_path):
-    for env_id in (SMALL, "sb3_convection/RBCMarlSmall-v0"):
+    for env_id in (SMALL_ID, SMALL_MARL_ID):
         env = env_factory.make_env(env_id, 1, 0, {"compile": False}, monitor_dir=tmp_path)
         env.close()
         assert json.loads((tmp_path / "monitor.csv").read_text().splitlines()[0][1:])["env_id"] == env_id
@@ -155,7 +147,7 @@ def test_the_monitor_header_names_the_environment(tmp_path):
 def test_off_policy_logs_are_dumped_once_per_round_of_episodes():
     # SB3 dumps when its episode count is a multiple of log_interval, once per row whose episode ends; the
     # rows of a batch end together, so a multiple of their number gives one dump per step at most
-    env = make_convection_vec_env(SMALL, 4, compile=False)
+    env = make_convection_vec_env(SMALL_ID, 4, compile=False)
     td3 = TD3("MlpPolicy", env, buffer_size=10, device="cpu")
     assert training.log_interval(td3, env, -1) == 16 and training.log_interval(td3, env, 1) == 4
     env.close()
