@@ -15,13 +15,14 @@ import torch
 import yaml
 from stable_baselines3 import TD3
 
+from conftest import SMALL_ID, SMALL_MARL_ID
+
 from sb3_convection.experiments import study as study_module
 from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from sb3_convection.experiments.episodes import actuation_smoothness, late_mean, read_episodes
 from sb3_convection.experiments.study import Study, TrialSpec, run_trial, trial_checkpoint, trial_folder
 from sb3_convection.experiments.study_report import first_crossing, rolling_mean, write_report
 
-SMALL, SMALL_MARL = "sb3_convection/RBCSmall-v0", "sb3_convection/RBCMarlSmall-v0"
 QUICK_ENV = {"episode_length": 4, "compile": False}
 TD3_PARAMS = {"learning_starts": 8, "buffer_size": 500, "noise_decay_episodes": 2, "policy_kwargs": "dict(net_arch=[32, 32])"}
 
@@ -33,7 +34,7 @@ def write_study(path: Path, runs: list[dict], checkpoint_every: int = 4, evaluat
 
 
 def td3_run(episodes: int = 8, **changes) -> dict:
-    run = {"name": "td3-mlp", "algo": "td3", "env": SMALL, "params": dict(TD3_PARAMS), "env_kwargs": dict(QUICK_ENV)}
+    run = {"name": "td3-mlp", "algo": "td3", "env": SMALL_ID, "params": dict(TD3_PARAMS), "env_kwargs": dict(QUICK_ENV)}
     return {**run, "seeds": [0], "episodes": episodes, **changes}
 
 
@@ -66,7 +67,7 @@ def test_bad_study_files_are_rejected_by_name(tmp_path, change, named):
 
 
 def test_a_study_reads_its_runs_and_names_unknown_ones(tmp_path):
-    runs = [td3_run(seeds=[0, 3]), {"name": "pd", "controller": "pd", "env": SMALL, "env_kwargs": {"compile": False}}]
+    runs = [td3_run(seeds=[0, 3]), {"name": "pd", "controller": "pd", "env": SMALL_ID, "env_kwargs": {"compile": False}}]
     study = Study.load(write_study(tmp_path / "study.yml", runs))
     assert [trial.key for trial in study.trials()] == ["td3-mlp/seed_0", "td3-mlp/seed_3"]  # controllers have none
     assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {"episode_length": 6}
@@ -129,7 +130,7 @@ class Interrupt(Exception):
         {  # the recurrent path: GRU states carried through collection and windows from the stored states
             "name": "conv-td3-gru",
             "algo": "conv_td3",
-            "env": SMALL,
+            "env": SMALL_ID,
             "params": {
                 "policy": "MlpGruPolicy",
                 "policy_kwargs": "dict(hidden_size=8)",
@@ -147,7 +148,7 @@ class Interrupt(Exception):
         {  # the multi-agent VecEnv and the agent-block buffer
             "name": "maddpg",
             "algo": "maddpg",
-            "env": SMALL_MARL,
+            "env": SMALL_MARL_ID,
             "params": {"learning_starts": 40, "batch_size": 4, "buffer_size": 800, "noise_decay_episodes": 2},
             "env_kwargs": {**QUICK_ENV, "n_segments": 4},
             "seeds": [2],
@@ -180,7 +181,7 @@ def test_a_trial_continued_from_its_checkpoint_repeats_the_uninterrupted_one(tmp
 def test_a_missing_or_corrupt_checkpoint_is_named(tmp_path):
     from sb3_convection.envs import make_convection_vec_env
 
-    env = make_convection_vec_env(SMALL, 1, compile=False, **{"episode_length": 4})
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False, **{"episode_length": 4})
     with pytest.raises(CheckpointError, match="no complete checkpoint"):
         load_checkpoint(TD3, tmp_path / "none", env)
     model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]})
@@ -194,7 +195,7 @@ def test_a_checkpoint_replaces_the_previous_one_whole(tmp_path):
     from sb3_convection.envs import make_convection_vec_env
     from sb3_convection.experiments.checkpoints import load_checkpoint_counters
 
-    env = make_convection_vec_env(SMALL, 1, compile=False, **{"episode_length": 4})
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False, **{"episode_length": 4})
     model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]})
     save_checkpoint(model, tmp_path / "checkpoint", {"episodes": 1})
     save_checkpoint(model, tmp_path / "checkpoint", {"episodes": 2})
@@ -215,7 +216,7 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
     runs = [
         td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6}),
-        {"name": "zero", "controller": "zero", "env": SMALL, "env_kwargs": {"compile": False}},
+        {"name": "zero", "controller": "zero", "env": SMALL_ID, "env_kwargs": {"compile": False}},
     ]
     path = write_study(tmp_path / "study.yml", runs, checkpoint_every=8)
     study = Study.load(path)
@@ -296,13 +297,13 @@ def test_the_value_check_compares_the_critic_with_the_rollout(tmp_path):
     from sb3_convection.envs import make_convection_vec_env
     from sb3_convection.experiments.value_check import critic_value_check
 
-    env = make_convection_vec_env(SMALL, 1, compile=False, episode_length=4)
+    env = make_convection_vec_env(SMALL_ID, 1, compile=False, episode_length=4)
     model = TD3("MlpPolicy", env, buffer_size=100, policy_kwargs={"net_arch": [8]}, gamma=0.5, seed=0)
-    check = critic_value_check(model, SMALL, {"compile": False}, steps=3, tail=6)
+    check = critic_value_check(model, SMALL_ID, {"compile": False}, steps=3, tail=6)
     assert len(check["q"]) == len(check["returns"]) == 3 and check["tail_discount"] == pytest.approx(0.5**6)
     assert check["bias_mean"] == pytest.approx(np.mean(check["q"]) - np.mean(check["returns"]), abs=1e-4)
     # the same rollout by hand: the first step's value and its return over the 9 steps
-    rollout = make_convection_vec_env(SMALL, 1, compile=False, episode_length=9)
+    rollout = make_convection_vec_env(SMALL_ID, 1, compile=False, episode_length=9)
     observation, rewards = rollout.reset(), []
     action, _ = model.predict(observation, deterministic=True)
     with torch.no_grad():
@@ -313,7 +314,7 @@ def test_the_value_check_compares_the_critic_with_the_rollout(tmp_path):
         rewards.append(float(reward[0]))
     assert check["q"][0] == pytest.approx(first_q, abs=1e-5)
     assert check["returns"][0] == pytest.approx(sum(0.5**k * r for k, r in enumerate(rewards)), abs=1e-5)
-    assert critic_value_check(SAC("MlpPolicy", env, buffer_size=100), SMALL, {"compile": False}) is None  # soft values
+    assert critic_value_check(SAC("MlpPolicy", env, buffer_size=100), SMALL_ID, {"compile": False}) is None  # soft values
 
 
 def test_a_shipped_controller_loads_with_its_card_and_evaluates(tmp_path, monkeypatch):

@@ -12,14 +12,15 @@ import pytest
 import torch
 from stable_baselines3 import TD3
 
+from conftest import SMALL_ID
+
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import make_convection_vec_env
 from sb3_convection.experiments import checkpoints, training
 
-SMALL = "sb3_convection/RBCSmall-v0"
 ENV_NAME = "sb3_convection-RBCSmall-v0"
 # td3 on 4 small uncompiled environments: 4 rows per step, episodes of 50 steps
-QUICK = ["--algo", "td3", "--env", SMALL, "--seed", "0", "--env-kwargs", "compile:False", "--eval-freq", "-1"]
+QUICK = ["--algo", "td3", "--env", SMALL_ID, "--seed", "0", "--env-kwargs", "compile:False", "--eval-freq", "-1"]
 QUICK += ["--num-threads", "1", "--verbose", "0", "-params", "learning_starts:40"]
 
 
@@ -99,7 +100,7 @@ def test_sigint_saves_the_model_buffer_and_noise_and_exits_130(tmp_path):
 
 def test_a_model_file_without_its_buffer_collects_learning_starts_rows_before_updating(tmp_path):
     # the recurrent ConvTD3 of the issue: a model saved past learning_starts, resumed without a buffer
-    env = make_convection_vec_env(SMALL, 2, seed=0, compile=False)
+    env = make_convection_vec_env(SMALL_ID, 2, seed=0, compile=False)
     model = ConvTD3("CnnGruPolicy", env, buffer_size=500, learning_starts=40, seed=0, device="cpu")
     model.learn(60)
     assert model._n_updates > 0
@@ -117,14 +118,14 @@ def test_a_model_file_without_its_buffer_collects_learning_starts_rows_before_up
 
 
 def test_a_checkpoint_with_a_full_enough_buffer_keeps_learning_starts(tmp_path):
-    env = make_convection_vec_env(SMALL, 2, seed=0, compile=False)
+    env = make_convection_vec_env(SMALL_ID, 2, seed=0, compile=False)
     model = TD3("MlpPolicy", env, buffer_size=500, learning_starts=20, seed=0, device="cpu")
     model.learn(30)
     checkpoints.save_checkpoint(model, tmp_path / "checkpoint")
     loaded, _ = checkpoints.load_trained_agent(TD3, tmp_path / "checkpoint", env, device="cpu")
     assert loaded.learning_starts == 20 and loaded.replay_buffer.size() * 2 == 30
     with pytest.raises(checkpoints.CheckpointError, match="2 VecEnv rows, the environment has 4"):
-        checkpoints.load_trained_agent(TD3, tmp_path / "checkpoint", make_convection_vec_env(SMALL, 4, compile=False))
+        checkpoints.load_trained_agent(TD3, tmp_path / "checkpoint", make_convection_vec_env(SMALL_ID, 4, compile=False))
     env.close()
 
 
@@ -134,7 +135,7 @@ def test_the_zoo_route_continues_with_the_saved_noise_schedule_on_one_thread(tmp
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     # no -conf: the shipped td3.yml; no --num-threads: one
-    argv = ["--zoo", "--algo", "td3", "--env", SMALL, "--seed", "0", "-n", "80", "--env-kwargs", "compile:False"]
+    argv = ["--zoo", "--algo", "td3", "--env", SMALL_ID, "--seed", "0", "-n", "80", "--env-kwargs", "compile:False"]
     argv += ["-f", str(tmp_path), "--eval-freq", "-1", "-params", "learning_starts:40", "--verbose", "0"]
     try:
         training.main(argv)
