@@ -8,12 +8,13 @@ import torch
 
 from sb3_convection.envs.actuation import WallActuation
 from sb3_convection.physics.baseline import load_baseline
-from sb3_convection.physics.config import RBCConfig, SchemeConfig
+from sb3_convection.physics.config import DDCConfig, RBCConfig, SchemeConfig
 from sb3_convection.physics.solver import BoussinesqSolver
 from sb3_convection.physics.stability import StabilityTable, amplification, max_amplification, stable_fourier_number
 from sb3_convection.physics.state import SimulationDiverged
 
 ASPECT = RBCConfig().dx / RBCConfig().dy  # the same for every grid of the paper's channel with nx : ny = 3 : 2
+DDC_ASPECT = DDCConfig().dx / DDCConfig().dy  # the double-diffusive cavity's 128x512 grid (4/3)
 
 
 def coefficients(peclet_x: float, peclet_y: float, fourier_x: float, aspect: float = ASPECT) -> tuple[float, ...]:
@@ -132,3 +133,74 @@ def test_the_explicit_scheme_limit_matches_its_measured_threshold():
     )
     with pytest.raises(SimulationDiverged, match="fixed step beyond the stable step"):
         unstable.advance(0.36)
+
+
+def test_implicit_x_diffusion_moves_the_x_term_into_the_implicit_part():
+    theta = np.linspace(0.0, math.pi, 65)
+    # pure diffusion with Crank-Nicolson in both directions: stable at any Fourier number
+    for fourier in (0.25, 10.0, 1e4):
+        assert amplification(0.0, 0.0, fourier, fourier, theta[:, None], theta[None, :], implicit_x=True).max() <= 1.0 + 1e-12
+    # the explicit x-diffusion's limit f_x = 1/4 is gone, and the same mode is damped
+    assert amplification(0.0, 0.0, 0.26, 0.0, math.pi, 0.0) > 1.0
+    assert amplification(0.0, 0.0, 0.26, 0.0, math.pi, 0.0, implicit_x=True) < 1.0
+    # advection alone is the same weakly unstable AB2
+    assert amplification(0.1, 0.0, 0.0, 0.0, math.pi / 2, 0.0, implicit_x=True) == pytest.approx(1 + 0.1**4 / 4, rel=1e-6)
+    with pytest.raises(ValueError, match="implicit y-diffusion"):
+        amplification(0.0, 0.0, 0.1, 0.1, theta, theta, implicit_y=False, implicit_x=True)
+
+
+@pytest.mark.parametrize(
+    "log_peclet", [(-2.0, -2.0), (-0.3, -0.4), (0.6, 0.5), (1.5, 1.5), (3.0, 3.0), (6.0, 6.0), (1.0, -2.0)]
+)
+def test_the_implicit_x_stable_set_is_an_interval_found_by_the_bisection(log_peclet):
+    aspect = DDC_ASPECT
+    px, py = 10.0 ** np.array(log_peclet)
+    limit = stable_fourier_number(px, py, aspect, n_wavenumbers=33, implicit_x=True).item()
+    # a fine scan of f_x from the bisection's lower bound: stable up to the limit, unstable just above it
+    scan = np.exp(np.linspace(math.log(1e-9), math.log(limit), 120))
+    for fourier in scan[::7]:
+        theta = np.linspace(0.0, math.pi, 33)
+        coefficients_ = coefficients(px, py, fourier, aspect)
+        modulus = amplification(*coefficients_, theta[:, None], theta[None, :], implicit_x=True).max()
+        assert modulus <= 1.0 + 1e-12, fourier
+    assert max_amplification(*coefficients(px, py, 1.05 * limit, aspect), n_wavenumbers=33, implicit_x=True) > 1.0
+
+
+def test_the_implicit_x_table_is_stable_on_a_fine_grid_of_wavenumbers_and_decreasing():
+    table = StabilityTable(DDC_ASPECT, True, torch.float64, "cpu", implicit_x=True)
+    n = table.n_nodes
+    log_fourier = table.log_table.view(n, n)
+    assert (log_fourier[1:] <= log_fourier[:-1] + 1e-12).all()  # the binning of cells relies on this
+    assert (log_fourier[:, 1:] <= log_fourier[:, :-1] + 1e-12).all()
+    rng = np.random.default_rng(1)
+    log_peclet = np.concatenate((rng.uniform(-3, 6, size=(16, 2)), [[-9, -9], [0, 3], [3, 0], [6, 6]]))
+    peclet = 10.0**log_peclet
+    fourier = table.stable_fourier(torch.tensor(peclet[:, 0]), torch.tensor(peclet[:, 1])).numpy()
+    explicit = StabilityTable(DDC_ASPECT, True, torch.float64, "cpu").stable_fourier(
+        torch.tensor(peclet[:, 0]), torch.tensor(peclet[:, 1])
+    )
+    for (px, py), f in zip(peclet, fourier, strict=True):
+        for fraction in (0.25, 1.0):
+            growth = max_amplification(*coefficients(px, py, fraction * f, DDC_ASPECT), n_wavenumbers=201, implicit_x=True)
+            assert growth <= 1.0 + 1e-9, (px, py, fraction)
+    # where advection limits the step, about the same as with explicit x-diffusion (whose damping of AB2's
+    # advective growth is a little stronger at some Peclet numbers); where diffusion limits it, far more
+    assert (fourier >= 0.9 * explicit.numpy()).all()
+    assert fourier[-4] > 100 * explicit[-4].item()
+
+
+def test_the_solver_uses_the_implicit_x_table(small_config):
+    solver = BoussinesqSolver(
+        small_config, 1, SchemeConfig(implicit_x=True), dtype=torch.float64, state=load_baseline(small_config)
+    )
+    state, config = solver.state, small_config
+    u_cells = (0.5 * (state.u + state.u.roll(-1, -1))).abs()
+    v_cells = (0.5 * (state.v[:, 1:] + state.v[:, :-1])).abs()
+    table = StabilityTable(config.dx / config.dy, True, torch.float64, "cpu", implicit_x=True)
+    per_cell = []
+    for diffusivity in (config.viscosity, config.kappa):
+        fourier = table.stable_fourier(u_cells * config.dx / diffusivity, v_cells * config.dy / diffusivity)
+        per_cell.append((fourier * config.dx**2 / diffusivity).amin(dim=(-2, -1)))
+    exact = torch.minimum(*per_cell)
+    binned = solver.stable_step()
+    assert (binned <= exact * (1 + 1e-12)).all() and (binned >= 0.95 * exact).all()

@@ -1,7 +1,7 @@
 """The Boussinesq solver: batched states, operators, time stepping, diagnostics. Knows nothing of RL."""
 
 from sb3_convection.physics.baseline import load_baseline
-from sb3_convection.physics.config import RBCConfig, ScalarSpec, SchemeConfig, WallCondition
+from sb3_convection.physics.config import DDCConfig, FlowConfig, RBCConfig, ScalarSpec, SchemeConfig, WallCondition
 from sb3_convection.physics.diagnostics import (
     kinetic_energy,
     local_nusselt,
@@ -12,13 +12,20 @@ from sb3_convection.physics.diagnostics import (
     nusselt_top,
     nusselt_volume,
     roll_count,
+    scalar_variance,
+    sherwood_dissipation,
+    sherwood_midplane,
+    sherwood_volume,
 )
+from sb3_convection.physics.initial_conditions import two_layer_salinity
 from sb3_convection.physics.grid import cell_centres_x, cell_centres_y, face_positions_x, face_positions_y
 from sb3_convection.physics.solver import BoussinesqSolver
 from sb3_convection.physics.state import FlowState, SimulationDiverged
 
 __all__ = [
     "BoussinesqSolver",
+    "DDCConfig",
+    "FlowConfig",
     "FlowState",
     "RBCConfig",
     "ScalarSpec",
@@ -39,4 +46,9 @@ __all__ = [
     "nusselt_top",
     "nusselt_volume",
     "roll_count",
+    "scalar_variance",
+    "sherwood_dissipation",
+    "sherwood_midplane",
+    "sherwood_volume",
+    "two_layer_salinity",
 ]

@@ -9,6 +9,30 @@ Two Nusselt normalisations are in use, and every function says which one it retu
 
 The wall gradient is the one-sided difference between the first cell centre and the wall value,
 ``(T_0 - T_wall) / (dy / 2)``, so the actuated bottom temperature ``T_H + dT(x)`` enters it.
+
+``H`` is the length unit of the config (``HALF_HEIGHT = 1``): the half-height in RBC, and in the
+double-diffusive case (:class:`~sb3_convection.physics.config.DDCConfig`) the full height (``ly = 1``,
+``height_unit="full"``) or the half-height (``ly = 2``). The "paper" Nusselt numbers are on ``H`` (conduction
+gives ``H / ly``: 1 or 0.5 there), the "depth" ones on the depth (conduction 1).
+
+Salinity (double-diffusive case), with ``D_S`` its diffusivity, ``dS = 1`` the salinity difference of the initial
+layers (``config.delta_s``), ``<.>`` the volume average and ``J_S = v S - D_S dS/dy`` the upward salt flux:
+
+* :func:`sherwood_volume`: ``Sh_vol = H <J_S> / (D_S dS)``, the volume-averaged flux, as :func:`nusselt_volume`;
+* :func:`sherwood_midplane`: ``Sh_mid = H <J_S>_(y=0) / (D_S dS)``, the flux through the mid-plane averaged
+  along it (``<J_S>`` at one height);
+* :func:`sherwood_dissipation`: ``Sh_diss = H^2 <|grad S|^2> / dS^2``, the mean squared gradient. With no-flux
+  walls no salt enters, so this is not a flux: the variance decays as ``d sigma_S^2/dt = -2 D_S <|grad S|^2>``
+  (the advection conserves it in the equations; the TVD scheme's numerical diffusion adds to the decay of the
+  discrete variance), and ``Sh_diss`` is that decay rate in units of ``2 D_S dS^2 / H^2``;
+* :func:`scalar_variance`: ``sigma_S^2 = <(S - <S>)^2>``, the variance of ``S`` over the domain.
+
+The paper's ``Sh = m_S H / (D_S dS)`` names the salt flux ``m_S`` but not where it is taken; with no-flux
+walls the flux is zero at the walls, and ``Sh_vol`` and ``Sh_mid`` are its two interior readings (the
+horizontal mean of ``J_S`` at a height changes with the height, and in time, while the layers mix).
+The advective part of ``J_S`` uses the face values of the scalar's own advection scheme (the mean of the two
+cells for central advection, the van Leer limited upwind value for TVD), so ``Sh_vol`` is the flux the solver
+transports.
 """
 
 from __future__ import annotations
@@ -16,8 +40,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sb3_convection.physics.config import RBCConfig
-from sb3_convection.physics.operators import divergence
+from sb3_convection.physics.config import FlowConfig, ScalarSpec
+from sb3_convection.physics.operators import divergence, pad_scalar_rows, tvd_flux_y
 from sb3_convection.physics.state import FlowState
 
 Tensor = torch.Tensor
@@ -25,7 +49,7 @@ Tensor = torch.Tensor
 HALF_HEIGHT = 1.0  # the length unit of the non-dimensionalisation
 
 
-def wall_nusselt_profiles(state: FlowState, config: RBCConfig) -> tuple[Tensor, Tensor]:
+def wall_nusselt_profiles(state: FlowState, config: FlowConfig) -> tuple[Tensor, Tensor]:
     """Local Nusselt numbers along the bottom and top walls, paper normalisation, each ``(B, nx)``."""
     temperature = state.temperature
     half_dy = 0.5 * config.dy
@@ -35,28 +59,28 @@ def wall_nusselt_profiles(state: FlowState, config: RBCConfig) -> tuple[Tensor, 
     return bottom, top
 
 
-def nusselt(state: FlowState, config: RBCConfig) -> Tensor:
+def nusselt(state: FlowState, config: FlowConfig) -> Tensor:
     """Nusselt number in the paper's normalisation (eq. 4; conduction = 0.5), ``(B,)``."""
     bottom, top = wall_nusselt_profiles(state, config)
     return 0.5 * (bottom.mean(-1) + top.mean(-1))
 
 
-def nusselt_depth(state: FlowState, config: RBCConfig) -> Tensor:
+def nusselt_depth(state: FlowState, config: FlowConfig) -> Tensor:
     """Nusselt number normalised by the full depth (conduction = 1), ``(B,)``."""
     return nusselt(state, config) * config.ly / HALF_HEIGHT
 
 
-def nusselt_bottom(state: FlowState, config: RBCConfig) -> Tensor:
+def nusselt_bottom(state: FlowState, config: FlowConfig) -> Tensor:
     """Nusselt number of the bottom wall alone, paper normalisation (conduction = 0.5), ``(B,)``."""
     return wall_nusselt_profiles(state, config)[0].mean(-1)
 
 
-def nusselt_top(state: FlowState, config: RBCConfig) -> Tensor:
+def nusselt_top(state: FlowState, config: FlowConfig) -> Tensor:
     """Nusselt number of the top wall alone, paper normalisation (conduction = 0.5), ``(B,)``."""
     return wall_nusselt_profiles(state, config)[1].mean(-1)
 
 
-def nusselt_volume(state: FlowState, config: RBCConfig) -> Tensor:
+def nusselt_volume(state: FlowState, config: FlowConfig) -> Tensor:
     """Volume-averaged heat flux ``<v T - kappa dT/dy>`` as a Nusselt number, paper normalisation, ``(B,)``.
 
     ``H <J> / (kappa (T_H - T_C))``, with the flux ``J`` of the scheme's own discretisation at the horizontal
@@ -87,7 +111,7 @@ def segment_weights(n_columns: int, n_segments: int) -> Tensor:
     return overlap / overlap.sum(-1, keepdim=True)
 
 
-def local_nusselt(state: FlowState, config: RBCConfig, n_segments: int, wall: str = "both") -> Tensor:
+def local_nusselt(state: FlowState, config: FlowConfig, n_segments: int, wall: str = "both") -> Tensor:
     """Nusselt number over each of ``n_segments`` equal wall segments, paper normalisation, ``(B, n_segments)``.
 
     :param wall: ``"both"`` (mean of the two walls over the segment's x-range, as eq. 4), ``"bottom"`` or ``"top"``.
@@ -107,7 +131,7 @@ def kinetic_energy(state: FlowState) -> Tensor:
     return 0.5 * (u_squared + v_squared)
 
 
-def max_divergence(state: FlowState, config: RBCConfig) -> Tensor:
+def max_divergence(state: FlowState, config: FlowConfig) -> Tensor:
     """Largest ``|div u|`` over the grid, ``(B,)``."""
     return divergence(state.u, state.v, config.dx, config.dy).abs().amax(dim=(-2, -1))
 
@@ -126,3 +150,102 @@ def roll_count(state: FlowState, relative_threshold: float = 0.05) -> np.ndarray
         if len(signs) > 1:
             counts[index] = int(np.count_nonzero(signs != np.roll(signs, 1)))
     return counts
+
+
+def _scalar(config: FlowConfig, name: str) -> tuple[int, ScalarSpec]:
+    """The index and spec of the scalar ``name`` of ``config``."""
+    names = [spec.name for spec in config.scalars]
+    if name not in names:
+        raise ValueError(f"the config has no scalar {name!r}: its scalars are {names}")
+    return names.index(name), config.scalars[names.index(name)]
+
+
+def _wall_gradients(state: FlowState, config: FlowConfig, name: str) -> tuple[Tensor, Tensor]:
+    """``ds/dy`` at the bottom and top walls, ``(B, nx)`` each: the Neumann value, or the one-sided difference."""
+    index, spec = _scalar(config, name)
+    field, half_dy = state.scalars[:, index], 0.5 * config.dy
+    gradients = []
+    for wall, row, sign in ((spec.bottom, 0, 1.0), (spec.top, -1, -1.0)):
+        if wall.kind == "neumann":
+            gradients.append(torch.full_like(field[:, row], wall.value))
+            continue
+        value = state.bottom_temperature if (index == 0 and row == 0) else wall.value
+        gradients.append(sign * (field[:, row] - value) / half_dy)
+    return gradients[0], gradients[1]
+
+
+def _reference_difference(config: FlowConfig, name: str) -> float:
+    """The scalar difference that normalises its transport numbers: ``delta_t`` for the temperature, ``delta_s``
+    (1 by default) for any other scalar."""
+    index, _ = _scalar(config, name)
+    return config.delta_t if index == 0 else float(getattr(config, "delta_s", 1.0))
+
+
+def scalar_flux_profile(state: FlowState, config: FlowConfig, name: str = "S") -> Tensor:
+    """The upward flux ``v s - k ds/dy`` of scalar ``name`` at every horizontal face, walls included, ``(B, ny + 1, nx)``.
+
+    The advective part takes the face values of the scalar's advection scheme (central mean or van Leer limited
+    upwind value); the diffusive part the face difference, or the wall gradient at the walls (where ``v = 0``).
+    """
+    index, spec = _scalar(config, name)
+    field, dy = state.scalars[:, index], config.dy
+    if spec.advection == "tvd":
+        bottom_gradient, top_gradient = _wall_gradients(state, config, name)
+        # ghost rows from the wall gradients: s_ghost = s_wall_cell -/+ gradient dy (as the solver's, for Neumann
+        # and Dirichlet walls alike; they enter only the slopes of the cells next to the walls)
+        one = torch.ones((), dtype=field.dtype, device=field.device)
+        rows = pad_scalar_rows(
+            field[:, None], one, -bottom_gradient[:, None, None] * dy, one, top_gradient[:, None, None] * dy
+        )
+        advective = tvd_flux_y(state.v, rows)[:, 0]
+    else:
+        advective = state.v[:, 1:-1] * 0.5 * (field[:, 1:] + field[:, :-1])
+    interior = advective - spec.diffusivity * (field[:, 1:] - field[:, :-1]) / dy
+    bottom_gradient, top_gradient = _wall_gradients(state, config, name)
+    walls = (-spec.diffusivity * bottom_gradient[:, None], -spec.diffusivity * top_gradient[:, None])
+    return torch.cat((walls[0], interior, walls[1]), dim=-2)
+
+
+def sherwood_volume(state: FlowState, config: FlowConfig, name: str = "S") -> Tensor:
+    """``Sh_vol = H <v S - D_S dS/dy> / (D_S dS)``: the volume-averaged upward salt flux, ``(B,)``.
+
+    The faces are weighted by the depth they stand for (half a cell at each wall), as in :func:`nusselt_volume`.
+    """
+    _, spec = _scalar(config, name)
+    flux = scalar_flux_profile(state, config, name).mean(-1)  # (B, ny + 1)
+    weights = torch.ones_like(flux[0])
+    weights[0] = weights[-1] = 0.5
+    average = (flux * weights).sum(-1) * config.dy / config.ly
+    return HALF_HEIGHT * average / (spec.diffusivity * _reference_difference(config, name))
+
+
+def sherwood_midplane(state: FlowState, config: FlowConfig, name: str = "S") -> Tensor:
+    """``Sh_mid = H <v S - D_S dS/dy>_(y=0) / (D_S dS)``: the upward salt flux through the mid-plane, ``(B,)``."""
+    _, spec = _scalar(config, name)
+    flux = scalar_flux_profile(state, config, name)[:, config.ny // 2].mean(-1)
+    return HALF_HEIGHT * flux / (spec.diffusivity * _reference_difference(config, name))
+
+
+def sherwood_dissipation(state: FlowState, config: FlowConfig, name: str = "S") -> Tensor:
+    """``Sh_diss = H^2 <|grad S|^2> / dS^2``, ``(B,)``: the salinity variance's decay rate ``-d sigma_S^2/dt`` over
+    ``2 D_S dS^2 / H^2`` (no-flux walls).
+
+    ``<|grad S|^2>`` sums the squared x-differences at the vertical faces (periodic) and the squared
+    y-differences at the horizontal faces, each face standing for one cell's area (half a cell at a wall,
+    where the gradient is the wall's: zero for no flux).
+    """
+    index, _ = _scalar(config, name)
+    field, dx, dy = state.scalars[:, index], config.dx, config.dy
+    gradient_x = (field - torch.cat((field[..., -1:], field[..., :-1]), dim=-1)) / dx
+    gradient_y = (field[:, 1:] - field[:, :-1]) / dy
+    bottom, top = _wall_gradients(state, config, name)
+    y_part = gradient_y.square().sum(-2) * dy + 0.5 * dy * (bottom.square() + top.square())
+    mean_square = gradient_x.square().mean(dim=(-2, -1)) + y_part.mean(-1) / config.ly
+    return HALF_HEIGHT**2 * mean_square / _reference_difference(config, name) ** 2
+
+
+def scalar_variance(state: FlowState, config: FlowConfig, name: str = "S") -> Tensor:
+    """``sigma^2 = <(s - <s>)^2>``: the variance of scalar ``name`` over the domain (the cells), ``(B,)``."""
+    index, _ = _scalar(config, name)
+    field = state.scalars[:, index]
+    return (field - field.mean(dim=(-2, -1), keepdim=True)).square().mean(dim=(-2, -1))

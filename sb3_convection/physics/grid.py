@@ -12,25 +12,25 @@ from __future__ import annotations
 
 import torch
 
-from sb3_convection.physics.config import RBCConfig
+from sb3_convection.physics.config import FlowConfig
 
 
-def cell_centres_x(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def cell_centres_x(config: FlowConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """``x`` of the cell centres, ``(nx,)``: ``(i + 1/2) dx``."""
     return (torch.arange(config.nx, dtype=dtype) + 0.5) * config.dx
 
 
-def cell_centres_y(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def cell_centres_y(config: FlowConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """``y`` of the cell centres, ``(ny,)``, from ``-ly/2 + dy/2`` to ``ly/2 - dy/2``."""
     return -0.5 * config.ly + (torch.arange(config.ny, dtype=dtype) + 0.5) * config.dy
 
 
-def face_positions_x(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def face_positions_x(config: FlowConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """``x`` of the vertical faces (where ``u`` lives), ``(nx,)``: ``i dx``, the west face of cell ``i``."""
     return torch.arange(config.nx, dtype=dtype) * config.dx
 
 
-def face_positions_y(config: RBCConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def face_positions_y(config: FlowConfig, dtype: torch.dtype = torch.float64) -> torch.Tensor:
     """``y`` of the horizontal faces (where ``v`` lives), ``(ny + 1,)``, from the bottom wall to the top wall."""
     return -0.5 * config.ly + torch.arange(config.ny + 1, dtype=dtype) * config.dy
 

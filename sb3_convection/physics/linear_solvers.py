@@ -1,4 +1,4 @@
-"""Direct solvers for the pressure Poisson equation and the implicit y-diffusion.
+"""Direct solvers for the pressure Poisson equation and the implicit diffusion (in y, or in x and y).
 
 Both act on whole batches with precomputed factors and no Python loop over rows or wavenumbers:
 
@@ -16,6 +16,11 @@ Both act on whole batches with precomputed factors and no Python loop over rows 
 
 The implicit y-diffusion is not split the same way: the split reads the right-hand side at two rows,
 which the compiled step then computes twice, and that costs more than the halved product saves.
+
+The implicit x- and y-diffusion (:class:`ImplicitXYDiffusion`) is diagonal in the same basis as the pressure
+equation, the x-Fourier modes times the eigenvectors of the y matrix, so its "factor" is a table of
+``1 / (1 - a (lambda_j + lambda_k)) - 1`` and a solve adds the right-hand side's transform there and back,
+scaled by it, to the right-hand side.
 """
 
 from __future__ import annotations
@@ -87,18 +92,26 @@ class ImplicitYDiffusion:
         dimension -3 of the right-hand side).
     :param dtype: floating type of the factors.
     :param device: where the factors live.
+    :param increment: form ``(I - a M)^{-1} - I`` and add ``r`` to its product (see :meth:`solve`), for matrices
+        with a null vector, whose component the solve must keep exactly.
     """
 
-    def __init__(self, matrices: Tensor, dtype: torch.dtype, device: torch.device | str) -> None:
+    def __init__(self, matrices: Tensor, dtype: torch.dtype, device: torch.device | str, increment: bool = False) -> None:
         eigenvalues, eigenvectors = torch.linalg.eigh(matrices.to(torch.float64))
         # kept in float64: the inverses are formed rarely and rounded once, to the solver's dtype
         self.dtype = dtype
+        self.increment = increment
         self.eigenvalues = eigenvalues.unsqueeze(-2).to(device=device)  # (..., 1, n)
         self.eigenvectors = eigenvectors.to(device=device)
 
     def factor(self, a: Tensor) -> Tensor:
-        """The inverses ``(I - a M)^{-1}``, ``(..., n, n)``, for ``a`` broadcastable to ``(..., 1, 1)``."""
-        scaled = self.eigenvectors / (1.0 - a.to(torch.float64) * self.eigenvalues)
+        """The inverses ``(I - a M)^{-1}``, ``(..., n, n)``, for ``a`` broadcastable to ``(..., 1, 1)`` (less ``I`` with
+        ``increment``)."""
+        a = a.to(torch.float64)
+        if self.increment:
+            scaled = self.eigenvectors * (a * self.eigenvalues / (1.0 - a * self.eigenvalues))
+        else:
+            scaled = self.eigenvectors / (1.0 - a * self.eigenvalues)
         inverse = torch.matmul(scaled, self.eigenvectors.transpose(-1, -2))
         # the entries decay geometrically away from the diagonal: those below eps^2 add nothing but would
         # round to subnormal numbers, which slow matrix products down many times
@@ -106,8 +119,72 @@ class ImplicitYDiffusion:
         return inverse.masked_fill(negligible, 0.0).to(self.dtype)
 
     def solve(self, rhs: Tensor, inverse: Tensor) -> Tensor:
-        """:param rhs: ``(..., n, nx)``. :param inverse: from :meth:`factor`. :return: the solution."""
+        """:param rhs: ``(..., n, nx)``. :param inverse: from :meth:`factor`. :return: the solution.
+
+        With ``increment`` the solution is ``r + ((I - a M)^{-1} - I) r``: the rounding of the factor then scales
+        with ``a M`` instead of ``I``, so that a null vector of ``M`` (the mean of a scalar with no-flux walls,
+        which diffusion must conserve) passes unchanged to round-off; with the inverse itself, its rounding
+        would change the mean by a fixed fraction, of order the machine epsilon, at every step.
+        """
+        if self.increment:
+            return rhs + torch.matmul(inverse, rhs)
         return torch.matmul(inverse, rhs)
+
+
+def periodic_second_difference_eigenvalues(nx: int, dx: float) -> Tensor:
+    """``(nx // 2 + 1,)`` float64: the eigenvalues ``-4 sin^2(pi k / nx) / dx^2`` of the periodic 3-point ``d2x``.
+
+    Its eigenvectors are the Fourier modes ``exp(2 pi i k j / nx)``, ``k = 0 .. nx // 2`` (those of a real
+    field's ``rfft``).
+    """
+    wavenumbers = torch.arange(nx // 2 + 1, dtype=torch.float64)
+    return -4.0 * torch.sin(math.pi * wavenumbers / nx) ** 2 / dx**2
+
+
+class ImplicitXYDiffusion:
+    """Solves ``(I - a (M + D_x)) x = r`` for symmetric ``M`` along dimension -2 and the periodic ``d2x`` along -1.
+
+    ``D_x`` is diagonal in the x-Fourier modes and ``M = Q diag(lambda) Q^T``, so the solution is
+    ``r + Q irfft(rfft(Q^T r) g)`` with ``g = 1 / (1 - a (lambda_j + lambda_k)) - 1``: two products with ``Q``
+    shared by every environment and step size, and two real FFTs. The per-environment part, :meth:`factor`, is
+    only the table of ``g``, cheap to re-form whenever a step size changes.
+
+    :param matrices: ``(n, n)`` or a stack ``(S, n, n)`` (one per scalar; the stack dimension then matches
+        dimension -3 of the right-hand side).
+    :param nx: points along dimension -1 (periodic).
+    :param dx: their spacing.
+    :param dtype: floating type of the transforms and factors.
+    :param device: where they live.
+    """
+
+    def __init__(self, matrices: Tensor, nx: int, dx: float, dtype: torch.dtype, device: torch.device | str) -> None:
+        eigenvalues, eigenvectors = torch.linalg.eigh(matrices.to(torch.float64))
+        self.nx = nx
+        self.dtype = dtype
+        # (..., n, nkx) float64: the eigenvalues of M + D_x on the product basis
+        self.eigenvalues = (eigenvalues[..., :, None] + periodic_second_difference_eigenvalues(nx, dx)).to(device=device)
+        self.eigenvectors = eigenvectors.to(dtype=dtype, device=device).contiguous()
+        self.eigenvectors_t = eigenvectors.transpose(-1, -2).to(dtype=dtype, device=device).contiguous()
+
+    def factor(self, a: Tensor) -> Tensor:
+        """``(..., n, nkx, 1)``: ``1 / (1 - a (lambda_j + lambda_k)) - 1`` for ``a`` broadcastable to ``(..., 1, 1)``.
+
+        The trailing dimension multiplies the real and imaginary parts of the spectrum alike.
+        """
+        scaled = a.to(torch.float64) * self.eigenvalues
+        return (scaled / (1.0 - scaled)).unsqueeze(-1).to(self.dtype)
+
+    def solve(self, rhs: Tensor, factor: Tensor) -> Tensor:
+        """:param rhs: ``(..., n, nx)``. :param factor: from :meth:`factor`. :return: the solution.
+
+        It is ``r`` plus the transformed increment, as :meth:`ImplicitYDiffusion.solve` with ``increment``: a
+        null mode of ``M + D_x`` (the mean of a scalar with no-flux walls) passes unchanged to round-off.
+        """
+        modal = torch.matmul(self.eigenvectors_t, rhs)
+        # the spectrum as real pairs: the compiled step leaves complex arithmetic to ATen, but not this product
+        spectrum = torch.view_as_real(torch.fft.rfft(modal, dim=-1)) * factor
+        solved = torch.fft.irfft(torch.view_as_complex(spectrum.contiguous()), n=self.nx, dim=-1)
+        return rhs + torch.matmul(self.eigenvectors, solved)
 
 
 class PoissonSolver:
@@ -127,8 +204,7 @@ class PoissonSolver:
         self.nx = nx
         self.mirror = MirrorHalves(ny)
         eigenvalues, eigenvectors = torch.linalg.eigh(self.mirror.blocks(cell_centred_second_difference(ny, dy, 1.0, 1.0)))
-        wavenumbers = torch.arange(nx // 2 + 1, dtype=torch.float64)
-        x_eigenvalues = -4.0 * torch.sin(math.pi * wavenumbers / nx) ** 2 / dx**2
+        x_eigenvalues = periodic_second_difference_eigenvalues(nx, dx)
         denominator = eigenvalues[..., None] + x_eigenvalues  # (2, ny/2, nkx)
         # the constant mode (k = 0 and the null vector of the Neumann matrix, which is even) is the free constant of psi
         null_mode = denominator.abs() < 1e-8 / min(dx, dy) ** 2

@@ -13,7 +13,8 @@ each side for the walls) through plain slices: a compiled stencil of slices vect
 better than one of ``torch.roll`` calls. Each field is padded once per step.
 
 Advection is in divergence form with centred averages (energy conserving for a discretely
-divergence-free velocity), as in Harlow & Welch's MAC scheme.
+divergence-free velocity), as in Harlow & Welch's MAC scheme. A scalar may instead be advected with
+upwind-biased, flux-limited face values (:func:`tvd_advect_scalar`), which keep it within its bounds.
 """
 
 from __future__ import annotations
@@ -37,6 +38,11 @@ def _pad_rows(field: Tensor, bottom: Tensor, top: Tensor) -> Tensor:
     """
     n = field.shape[-2]
     return F.pad(field, (0, 0, 1, 1)) + F.pad(bottom, (0, 0, 0, n + 1)) + F.pad(top, (0, 0, n + 1, 0))
+
+
+def pad_scalar_rows(s: Tensor, bottom_sign: Tensor, bottom_offset: Tensor, top_sign: Tensor, top_offset: Tensor) -> Tensor:
+    """Ghost-pad scalars in y only (one row at each wall, as in :func:`pad_scalar`), for :func:`tvd_advect_scalar`."""
+    return _pad_rows(s, bottom_sign * s[..., :1, :] + bottom_offset, top_sign * s[..., -1:, :] + top_offset)
 
 
 def pad_u(u: Tensor) -> Tensor:
@@ -113,6 +119,65 @@ def advect_scalar(u_padded: Tensor, v_padded: Tensor, s_padded: Tensor, dx: floa
     flux_x = u_e * (s_c + s_padded[..., 1:-1, 2:]) - u_c * (s_padded[..., 1:-1, :-2] + s_c)
     flux_y = v_n * (s_c + s_padded[..., 2:, 1:-1]) - v_s * (s_padded[..., :-2, 1:-1] + s_c)
     return 0.5 * (flux_x / dx + flux_y / dy)
+
+
+def van_leer_slope(backward: Tensor, forward: Tensor) -> Tensor:
+    """Van Leer's limited slope of a cell from its backward and forward differences.
+
+    The harmonic mean ``2 a b / (a + b)`` where the differences have the same sign, zero at an extremum. As a flux
+    limiter, ``phi(r) = (r + |r|) / (1 + |r|)``: ``0 <= phi(r) <= 2`` and ``0 <= phi(r) / r <= 2``, Sweby's TVD region.
+    """
+    product = backward * forward
+    monotone = product > 0
+    total = torch.where(monotone, backward + forward, torch.ones_like(product))
+    return 2.0 * product.clamp_min(0.0) / total
+
+
+def tvd_advect_scalar(u: Tensor, v: Tensor, s_rows: Tensor, dx: float, dy: float) -> Tensor:
+    """``d(us)/dx + d(vs)/dy`` at the cell centres from van Leer limited upwind face values (MUSCL), per scalar.
+
+    Each face takes the value its upwind cell extrapolates to it with the cell's limited slope
+    (:func:`van_leer_slope`), times the face velocity; the wall faces carry no flux (``v = 0`` there). In flux
+    form, so a scalar's integral changes only by what the walls let through; and with a discretely
+    divergence-free velocity the forward-Euler update ``s - h * this`` is a convex combination of ``s`` at the
+    cell and its neighbours (each limited face value lies between its two cells' values) as long as
+    ``h (|u_w| + |u_e|) / dx + h (|v_s| + |v_n|) / dy <= 1`` in every cell, which
+    ``h (max|u| / dx + max|v| / dy) <= 1/2`` ensures: it keeps the scalar within its bounds.
+
+    :param u: ``(B, ny, nx)`` x-velocity at the vertical faces.
+    :param v: ``(B, ny + 1, nx)`` y-velocity at the horizontal faces, walls included.
+    :param s_rows: ``(B, S, ny + 2, nx)`` scalars with one ghost row at each wall (:func:`pad_scalar_rows`); the
+        ghost rows enter only the slopes of the cells next to the walls.
+    :param dx: x spacing.
+    :param dy: y spacing.
+    """
+    s = s_rows[..., 1:-1, :]
+    u = u.unsqueeze(-3)
+    # x: periodic; difference k is s_k - s_(k-1) for k = 0 .. nx
+    differences_x = torch.diff(torch.cat((s[..., -1:], s, s[..., :1]), dim=-1), dim=-1)
+    half_slope_x = 0.5 * van_leer_slope(differences_x[..., :-1], differences_x[..., 1:])
+    east, west = s + half_slope_x, s - half_slope_x  # each cell's values at its east and west faces
+    west_of_face = torch.cat((east[..., -1:], east[..., :-1]), dim=-1)  # the cell west of face i is i - 1
+    flux_x = u.clamp_min(0.0) * west_of_face + u.clamp_max(0.0) * west
+    flux_y = F.pad(tvd_flux_y(v, s_rows), (0, 0, 1, 1))  # no flux through the walls
+    divergence_x = torch.cat((flux_x[..., 1:], flux_x[..., :1]), dim=-1) - flux_x
+    return divergence_x / dx + (flux_y[..., 1:, :] - flux_y[..., :-1, :]) / dy
+
+
+def tvd_flux_y(v: Tensor, s_rows: Tensor) -> Tensor:
+    """``v s`` at the interior horizontal faces (rows 1 .. ny-1) with van Leer limited upwind face values.
+
+    :param v: ``(B, ny + 1, nx)`` y-velocity at the horizontal faces, walls included.
+    :param s_rows: ``(B, S, ny + 2, nx)`` scalars with one ghost row at each wall (:func:`pad_scalar_rows`).
+    :return: ``(B, S, ny - 1, nx)``.
+    """
+    s = s_rows[..., 1:-1, :]
+    # difference k is s_k - s_(k-1) for k = 0 .. ny, the ghost rows at k = 0 and ny
+    differences_y = torch.diff(s_rows, dim=-2)
+    half_slope_y = 0.5 * van_leer_slope(differences_y[..., :-1, :], differences_y[..., 1:, :])
+    north, south = s + half_slope_y, s - half_slope_y  # each cell's values at its north and south faces
+    v_inner = v[..., 1:-1, :].unsqueeze(-3)
+    return v_inner.clamp_min(0.0) * north[..., :-1, :] + v_inner.clamp_max(0.0) * south[..., 1:, :]
 
 
 def divergence(u: Tensor, v: Tensor, dx: float, dy: float) -> Tensor:

@@ -1,6 +1,6 @@
 r"""Batched Boussinesq solver on a staggered grid (paper, section 2).
 
-Equations, in free-fall units on the half-height (see :mod:`sb3_convection.physics.config`)::
+Equations, in free-fall units on the length unit H (see :mod:`sb3_convection.physics.config`)::
 
     div u = 0
     du/dt + (u . grad) u = -grad p + nu lap u + sum_s b_s s e_y       nu = sqrt(Pr/Ra), b_T = 1
@@ -8,7 +8,8 @@ Equations, in free-fall units on the half-height (see :mod:`sb3_convection.physi
 
 on ``x in [0, Lx)`` (periodic) and ``y in [-Ly/2, Ly/2]`` with no-slip walls, ``T = T_H + dT(x)`` at the
 bottom (set per environment with :meth:`BoussinesqSolver.set_bottom_temperature`) and ``T = T_C`` at
-the top. The uniform part of the buoyancy is absorbed in the pressure.
+the top; any other scalar (the salinity, ``b_S = -N_rho``) has its own wall conditions. The uniform part of
+the buoyancy is absorbed in the pressure.
 
 One step of size ``dt`` (incremental pressure correction, Van Kan 1986), with ``E`` the explicit terms
 (advection, buoyancy and the x-diffusion; also the y-diffusion for the ``"paper"`` scheme) and ``D_y`` the
@@ -21,6 +22,13 @@ y-diffusion::
 
 ``AB2(E) = (1 + r/2) E^n - r/2 E^{n-1}`` with ``r = dt_n / dt_{n-1}`` (forward Euler on the first step).
 A steady state of the discrete equations is independent of ``dt`` (the pressure correction vanishes).
+
+With ``SchemeConfig.implicit_x`` the x-diffusion moves from ``E`` into the Crank-Nicolson terms
+(``D_y`` becomes ``D_x + D_y``), solved per x-Fourier mode. A scalar with TVD advection
+(``ScalarSpec.advection = "tvd"``: the salinity of :class:`~sb3_convection.physics.config.DDCConfig`) is
+advected after the projection, by a strong-stability-preserving Runge-Kutta step with flux-limited fluxes
+and the velocity from ``u^n`` to ``u^{n+1}``, and then diffused (see :meth:`BoussinesqSolver._tvd_step`):
+it stays within its bounds, and with no-flux walls its integral is conserved to round-off.
 
 Every environment of the batch takes its own step size from its own state, so the batch members are
 independent simulations that only share the tensor operations.
@@ -36,9 +44,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from sb3_convection.physics.config import RBCConfig, SchemeConfig
+from sb3_convection.physics.config import FlowConfig, ScalarSpec, SchemeConfig
 from sb3_convection.physics.initial_conditions import conduction_state
 from sb3_convection.physics.linear_solvers import (
+    ImplicitXYDiffusion,
     ImplicitYDiffusion,
     PoissonSolver,
     cell_centred_second_difference,
@@ -56,9 +65,11 @@ from sb3_convection.physics.operators import (
     gradient_x,
     gradient_y,
     pad_scalar,
+    pad_scalar_rows,
     pad_u,
     pad_x,
     to_v_faces,
+    tvd_advect_scalar,
 )
 from sb3_convection.physics.stability import StabilityTable
 from sb3_convection.physics.state import FlowState, SimulationDiverged
@@ -78,7 +89,7 @@ def _wall_sign(kind: str) -> float:
 class BoussinesqSolver:
     """``B`` independent Boussinesq simulations advanced together.
 
-    :param config: physical parameters and grid (``RBCConfig`` or a config with more scalars).
+    :param config: physical parameters and grid (:class:`RBCConfig`, :class:`DDCConfig`: any config with scalars).
     :param batch_size: number of environments ``B``.
     :param scheme: a :class:`SchemeConfig` or the name of a preset (``"ab2cn"``, ``"paper"``).
     :param device: torch device of the state.
@@ -90,7 +101,7 @@ class BoussinesqSolver:
 
     def __init__(
         self,
-        config: RBCConfig,
+        config: FlowConfig,
         batch_size: int = 1,
         scheme: SchemeConfig | str = "ab2cn",
         device: torch.device | str = "cpu",
@@ -110,6 +121,8 @@ class BoussinesqSolver:
         specs = config.scalars
         if specs[0].bottom.kind != "dirichlet":
             raise ValueError("the first scalar is the actuated temperature and needs a Dirichlet bottom wall")
+        if specs[0].advection != "central":
+            raise ValueError("the first scalar is the actuated temperature and needs central advection")
         factory = {"dtype": dtype, "device": self.device}
         self._diffusivity = torch.tensor([s.diffusivity for s in specs], **factory).view(-1, 1, 1)
         self._diffusivity64 = self._diffusivity.double()
@@ -121,20 +134,74 @@ class BoussinesqSolver:
         scalar_matrices = torch.stack(
             [cell_centred_second_difference(ny, dy, _wall_sign(s.bottom.kind), _wall_sign(s.top.kind)) for s in specs]
         )
-        self._implicit_u = ImplicitYDiffusion(velocity_matrix, dtype, self.device)
-        self._implicit_v = ImplicitYDiffusion(face_second_difference(ny - 1, dy), dtype, self.device)
-        self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device)
+        face_matrix = face_second_difference(ny - 1, dy)
+        self._implicit_u: ImplicitYDiffusion | ImplicitXYDiffusion
+        self._implicit_v: ImplicitYDiffusion | ImplicitXYDiffusion
+        self._implicit_scalars: ImplicitYDiffusion | ImplicitXYDiffusion
+        if self.scheme.implicit_x_diffusion:
+            nx, dx = config.nx, config.dx
+            self._implicit_u = ImplicitXYDiffusion(velocity_matrix, nx, dx, dtype, self.device)
+            self._implicit_v = ImplicitXYDiffusion(face_matrix, nx, dx, dtype, self.device)
+            self._implicit_scalars = ImplicitXYDiffusion(scalar_matrices, nx, dx, dtype, self.device)
+        else:
+            self._implicit_u = ImplicitYDiffusion(velocity_matrix, dtype, self.device)
+            self._implicit_v = ImplicitYDiffusion(face_matrix, dtype, self.device)
+            # a scalar without a Dirichlet wall has a conserved mean, which the increment form keeps to round-off
+            conserved = any("dirichlet" not in (spec.bottom.kind, spec.top.kind) for spec in specs)
+            self._implicit_scalars = ImplicitYDiffusion(scalar_matrices, dtype, self.device, increment=conserved)
         self._poisson = PoissonSolver(config.nx, ny, config.dx, dy, dtype, self.device)
-        self._stability = StabilityTable(config.dx / dy, self.scheme.implicit_y_diffusion, dtype, self.device)
-        # every diffusivity of the equations bounds the step (viscosity for u and v, one per scalar)
-        diffusivities = sorted({config.viscosity, *(s.diffusivity for s in specs)})
+        self._stability = StabilityTable(
+            config.dx / dy, self.scheme.implicit_y_diffusion, dtype, self.device, implicit_x=self.scheme.implicit_x_diffusion
+        )
+        # every diffusivity of the equations bounds the step (viscosity for u and v, one per scalar); a TVD
+        # scalar's advection is bounded by its own step (see _tvd_step), so only its diffusion counts
+        diffusivities = sorted({config.viscosity, *(s.diffusivity for s in specs if s.advection == "central")})
         self._stability_diffusivities = torch.tensor(diffusivities, **factory)
+        self._setup_tvd_scalars(specs)
         self._bin_tops = torch.arange(1, STABILITY_BINS + 1, **factory) / STABILITY_BINS
         # the maximum principle bounds a scalar whose walls add no heat: Dirichlet or no-flux at both walls
         self._bounded_scalars = [all(w.kind == "dirichlet" or w.value == 0 for w in (s.bottom, s.top)) for s in specs]
         self.compiled = compile
         self._build_step_functions()
         self.reset(state)
+
+    def _setup_tvd_scalars(self, specs: tuple[ScalarSpec, ...]) -> None:
+        """The groups of centrally and TVD-advected scalars, and what the TVD ones' step needs."""
+        cfg = self.config
+        central = [k for k, spec in enumerate(specs) if spec.advection == "central"]
+        tvd = [k for k, spec in enumerate(specs) if spec.advection == "tvd"]
+        self._has_tvd = bool(tvd)
+        if not tvd:
+            return
+        if not math.isfinite(self.scheme.cfl_limit):
+            raise ValueError("a TVD-advected scalar needs a finite cfl_limit: it sets the number of its Runge-Kutta stages")
+        # stages of SSPRK(m, 2): each is a forward-Euler step of dt / (m - 1), bounded at Courant TVD_COURANT
+        self._tvd_stages = 1 + max(1, math.ceil(self.scheme.cfl_limit / TVD_COURANT - 1e-9))
+        index = {"dtype": torch.long, "device": self.device}
+        self._central_index = torch.tensor(central, **index)
+        self._tvd_index = torch.tensor(tvd, **index)
+        # the order of the scalars after concatenating the central group and the TVD group (None: already in order)
+        order = central + tvd
+        self._scalar_order = (
+            None if order == sorted(order) else torch.tensor([order.index(k) for k in range(len(specs))], **index)
+        )
+        # (diffusivity, bottom sign, top sign) of each group, (S_group, 1, 1) each
+        constants = (self._diffusivity, self._bottom_sign, self._top_sign)
+        self._central_constants = tuple(self._group(c[None], False)[0] for c in constants)
+        self._tvd_constants = tuple(self._group(c[None], True)[0] for c in constants)
+        # a TVD scalar's diffusion, split from its advection, is limited as pure diffusion (zero Peclet numbers)
+        zero = torch.zeros(1, dtype=torch.float64)
+        fourier = self._stability.stable_fourier(zero, zero).item()
+        self._tvd_diffusion_dt = min(fourier * cfg.dx**2 / specs[k].diffusivity for k in tvd)
+
+    def _group(self, tensor: Tensor, tvd: bool) -> Tensor:
+        """The central (``tvd=False``) or TVD scalars of a ``(B or 1, S, ...)`` tensor, along dimension 1."""
+        return tensor.index_select(1, self._tvd_index if tvd else self._central_index)
+
+    def _merge(self, central: Tensor, tvd: Tensor) -> Tensor:
+        """The scalars of the two groups, in the config's order, along dimension 1."""
+        merged = torch.cat((central, tvd), dim=1)
+        return merged if self._scalar_order is None else merged.index_select(1, self._scalar_order)
 
     def _build_step_functions(self) -> None:
         self._plan_function: Callable[..., tuple] = self._first_plan
@@ -272,7 +339,7 @@ class BoussinesqSolver:
         """
         cfg = self.config
         dx, dy, nu = cfg.dx, cfg.dy, cfg.viscosity
-        implicit = self.scheme.implicit_y_diffusion
+        implicit, implicit_x = self.scheme.implicit_y_diffusion, self.scheme.implicit_x_diffusion
         dt3, dt4 = dt.view(-1, 1, 1), dt.view(-1, 1, 1, 1)
         r3, r4 = ratio.view(-1, 1, 1), ratio.view(-1, 1, 1, 1)
         u_pad, v_pad = pad_u(u), pad_x(v)
@@ -280,26 +347,46 @@ class BoussinesqSolver:
         # held during an advance, so doubling the ghost offsets adds them twice. Only D_y reads the ghost
         # rows of s (the wall-normal velocity is zero), so the explicit terms are unaffected.
         wall_factor = 2.0 if implicit else 1.0
-        s_pad = pad_scalar(s, self._bottom_sign, wall_factor * bottom_offset, self._top_sign, wall_factor * top_offset)
+        # the centrally advected scalars (all of them without a TVD scalar) take the momentum's AB2 step
+        s_central, diffusivity = s, self._diffusivity
+        bottom_sign, top_sign, explicit_central = self._bottom_sign, self._top_sign, explicit_s
+        bottom_central, top_central = bottom_offset, top_offset
+        if self._has_tvd:
+            s_central, (diffusivity, bottom_sign, top_sign) = self._group(s, False), self._central_constants
+            explicit_central = self._group(explicit_s, False)
+            bottom_central, top_central = self._group(bottom_offset, False), self._group(top_offset, False)
+        s_pad = pad_scalar(s_central, bottom_sign, wall_factor * bottom_central, top_sign, wall_factor * top_central)
 
-        new_u = -advect_u(u_pad, v_pad, dx, dy) + nu * d2x(u_pad, dx)
-        new_v = -advect_v(u_pad, v_pad, dx, dy) + nu * d2x_v(v_pad, dx) + to_v_faces((self._buoyancy * s).sum(-3))
-        new_s = -advect_scalar(u_pad, v_pad, s_pad, dx, dy) + self._diffusivity * d2x(s_pad, dx)
+        new_u = -advect_u(u_pad, v_pad, dx, dy)
+        new_v = -advect_v(u_pad, v_pad, dx, dy)
+        new_s = -advect_scalar(u_pad, v_pad, s_pad, dx, dy)
+        if not implicit_x:
+            new_u = new_u + nu * d2x(u_pad, dx)
+            new_v = new_v + nu * d2x_v(v_pad, dx)
+            new_s = new_s + diffusivity * d2x(s_pad, dx)
+        new_v = new_v + to_v_faces((self._buoyancy * s).sum(-3))
         if not implicit:
             new_u = new_u + nu * d2y(u_pad, dy)
             new_v = new_v + nu * d2y_v(v, dy)
-            new_s = new_s + self._diffusivity * d2y(s_pad, dy)
+            new_s = new_s + diffusivity * d2y(s_pad, dy)
 
         u_star = u + dt3 * ((1 + 0.5 * r3) * new_u - 0.5 * r3 * explicit_u - gradient_x(p, dx))
         v_star = v[:, 1:-1] + dt3 * ((1 + 0.5 * r3) * new_v - 0.5 * r3 * explicit_v - gradient_y(p, dy))
-        s_next = s + dt4 * ((1 + 0.5 * r4) * new_s - 0.5 * r4 * explicit_s)
+        s_next = s_central + dt4 * ((1 + 0.5 * r4) * new_s - 0.5 * r4 * explicit_central)
         if implicit:
             inverse_u, inverse_v, inverse_s = inverses
             a_velocity = 0.5 * nu * dt3
-            u_star = self._implicit_u.solve(u_star + a_velocity * d2y(u_pad, dy), inverse_u)
-            v_star = self._implicit_v.solve(v_star + a_velocity * d2y_v(v, dy), inverse_v)
-            a_scalar = 0.5 * self._diffusivity * dt4
-            s_next = self._implicit_scalars.solve(s_next + a_scalar * d2y(s_pad, dy), inverse_s)
+            a_scalar = 0.5 * diffusivity * dt4
+            if implicit_x:
+                u_star = self._implicit_u.solve(u_star + a_velocity * (d2y(u_pad, dy) + d2x(u_pad, dx)), inverse_u)
+                v_star = self._implicit_v.solve(v_star + a_velocity * (d2y_v(v, dy) + d2x_v(v_pad, dx)), inverse_v)
+                s_next = s_next + a_scalar * (d2y(s_pad, dy) + d2x(s_pad, dx))
+            else:
+                u_star = self._implicit_u.solve(u_star + a_velocity * d2y(u_pad, dy), inverse_u)
+                v_star = self._implicit_v.solve(v_star + a_velocity * d2y_v(v, dy), inverse_v)
+                s_next = s_next + a_scalar * d2y(s_pad, dy)
+            if not self._has_tvd:
+                s_next = self._implicit_scalars.solve(s_next, inverse_s)
 
         wall = torch.zeros_like(u[:, :1])
         v_star = torch.cat((wall, v_star, wall), dim=-2)
@@ -307,7 +394,85 @@ class BoussinesqSolver:
         u_next = u_star - gradient_x(psi, dx)
         v_next = v_star - torch.cat((wall, gradient_y(psi, dy), wall), dim=-2)
         p_next = p + psi / dt3
+        if self._has_tvd:
+            # the TVD scalars: advection by the velocity from u^n to u^(n+1), then diffusion; one solve for all
+            tvd_next = self._tvd_step(s, u, v, u_next, v_next, dt4, bottom_offset, top_offset)
+            s_next = self._merge(s_next, tvd_next)
+            if implicit:
+                s_next = self._implicit_scalars.solve(s_next, inverses[2])
+            new_s = self._merge(new_s, torch.zeros_like(tvd_next))  # no Adams-Bashforth history
         return u_next, v_next, s_next, p_next, new_u, new_v, new_s
+
+    def _tvd_step(
+        self,
+        s: Tensor,
+        u: Tensor,
+        v: Tensor,
+        u_next: Tensor,
+        v_next: Tensor,
+        dt4: Tensor,
+        bottom_offset: Tensor,
+        top_offset: Tensor,
+    ) -> Tensor:
+        r"""The TVD scalars' step up to their implicit solve: bounded advection, then the diffusion's right-hand side.
+
+        Advection by SSPRK(m, 2), the m-stage second-order strong-stability-preserving Runge-Kutta scheme
+        (Shu-Osher form; ``m = self._tvd_stages``, ``h = dt / (m - 1)``)::
+
+            s^(0) = s^n,   s^(i) = s^(i-1) - h A(u(t_n + (i-1) h), s^(i-1))   for i = 1 .. m-1,
+            s*    = s^n / m + (m - 1) / m [s^(m-1) - h A(u(t_n + dt), s^(m-1))]
+
+        with the van Leer fluxes ``A`` (:func:`~sb3_convection.physics.operators.tvd_advect_scalar`) and the
+        velocity interpolated linearly between ``u^n`` and the projected ``u^(n+1)`` (divergence-free, as both
+        ends are). Each stage is a forward-Euler step at Courant number ``dt (max|u|/dx + max|v|/dy) / (m - 1)``,
+        which ``m = 1 + ceil(cfl_limit / TVD_COURANT)`` keeps below :data:`TVD_COURANT`, where it keeps the scalar
+        within its neighbours' values; ``s*`` is a convex combination of the stages, so the whole step keeps the
+        scalar within its bounds at any cell Peclet number. Adams-Bashforth 2 with the same fluxes gives no such
+        bound, and is measured to break it: two salt layers inserted into a 32x128 flow of the double-diffusive
+        case (float64, implicit x-diffusion, every scheme at the same steps) left [0, 1] by more than the guard's
+        5 % (:data:`BOUNDS_TOLERANCE`) within 4.3 time units at the default Courant number 1.25 (at 0.6 they
+        stayed within 2e-15). SSPRK(m, 2) with m = 2 (Heun), 3 and 4 all stayed within 1e-14 there and in the
+        tests' stirred flow, so the sufficient Courant bound is not tight; m = 4 is kept for the guarantee, at
+        about 5-15 % more time per step than m = 2 at 128x512 (compiled, one CPU thread).
+
+        The diffusion, ``D_S`` far below what the grid resolves, follows as a split step from ``s*`` (first order
+        in time; negligible for a weakly diffusing scalar) with the other scalars' operators: ``D_x`` by forward
+        Euler and Crank-Nicolson in y, Crank-Nicolson in both with ``implicit_x``, or forward Euler in both for
+        ``"paper"``; the implicit solve of every scalar comes after. It keeps the bounds too while its explicit
+        part has non-negative weights, ``2 f_x + f_y <= 1`` (``f_x + f_y <= 1`` with ``implicit_x``) in the
+        Fourier numbers ``f = D dt / h^2``: ``f ~ 1e-3`` in the double-diffusive case. Boundedness assumes a
+        divergence-free ``u^n``, as every step leaves it; a user's initial velocity that is not is projected by
+        the first step, whose salinity may then leave its bounds by the divergence's share.
+
+        :return: ``(B, S_tvd, ny, nx)``: the next values (explicit scheme) or the Crank-Nicolson right-hand side.
+        """
+        cfg = self.config
+        dx, dy = cfg.dx, cfg.dy
+        implicit = self.scheme.implicit_y_diffusion
+        field, (diffusivity, bottom_sign, top_sign) = self._group(s, True), self._tvd_constants
+        bottom, top = self._group(bottom_offset, True), self._group(top_offset, True)
+        stages = self._tvd_stages
+        h = dt4 / (stages - 1)
+
+        def rate(values: Tensor, fraction: float) -> Tensor:
+            u_stage = u if fraction == 0.0 else u_next if fraction == 1.0 else u + fraction * (u_next - u)
+            v_stage = v if fraction == 0.0 else v_next if fraction == 1.0 else v + fraction * (v_next - v)
+            rows = pad_scalar_rows(values, bottom_sign, bottom, top_sign, top)
+            return tvd_advect_scalar(u_stage, v_stage, rows, dx, dy)
+
+        stage = field
+        for index in range(stages - 1):
+            stage = stage - h * rate(stage, index / (stages - 1))
+        advected = field / stages + (stages - 1) / stages * (stage - h * rate(stage, 1.0))
+
+        wall_factor = 2.0 if implicit else 1.0
+        padded = pad_scalar(advected, bottom_sign, wall_factor * bottom, top_sign, wall_factor * top)
+        if not implicit:
+            return advected + dt4 * diffusivity * (d2x(padded, dx) + d2y(padded, dy))
+        a_scalar = 0.5 * diffusivity * dt4
+        if self.scheme.implicit_x_diffusion:
+            return advected + a_scalar * (d2y(padded, dy) + d2x(padded, dx))
+        return advected + dt4 * diffusivity * d2x(padded, dx) + a_scalar * d2y(padded, dy)
 
     def _flow_measures(self, u: Tensor, v: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """What the next step's plan and checks read from a flow; pure function.
@@ -335,6 +500,8 @@ class BoussinesqSolver:
             u_bins[:, None] * (cfg.dx / diffusivity), v_bins[:, None] * (cfg.dy / diffusivity)
         )
         stable_dt = (fourier * (cfg.dx**2 / diffusivity)).amin(dim=(1, 2)).double()
+        if self._has_tvd:
+            stable_dt = stable_dt.clamp(max=self._tvd_diffusion_dt)
         extent = torch.stack((s.amin(dim=(-2, -1)), s.amax(dim=(-2, -1))), dim=-1)
         return speed, stable_dt, extent
 
@@ -635,3 +802,6 @@ FAILURES = {
 # BoussinesqSolver.guard_bounds): above the overshoots of resolved runs and below that of an under-resolved one
 # (benchmarks/solver_stability.py)
 BOUNDS_TOLERANCE = 0.05
+# the Courant number dt (max|u|/dx + max|v|/dy) up to which a forward-Euler step of the van Leer TVD fluxes keeps
+# a scalar within its bounds (operators.tvd_advect_scalar); each Runge-Kutta stage of a TVD scalar stays below it
+TVD_COURANT = 0.5

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sb3_convection.physics.config import RBCConfig
+from sb3_convection.physics.config import FlowConfig, config_from_dict
 from sb3_convection.physics.grid import cell_centres_x, cell_centres_y, face_positions_x, face_positions_y
 
 Tensor = torch.Tensor
@@ -78,7 +78,7 @@ class FlowState:
     @classmethod
     def from_fields(
         cls,
-        config: RBCConfig,
+        config: FlowConfig,
         T: FieldSpec | None = None,
         u: FieldSpec | None = None,
         v: FieldSpec | None = None,
@@ -201,7 +201,7 @@ class FlowState:
 
         return FlowState(**{k: None if t is None else convert(k, t) for k, t in self._tensor_fields().items()})
 
-    def check_shapes(self, config: RBCConfig) -> None:
+    def check_shapes(self, config: FlowConfig) -> None:
         """Raise ``ValueError`` if the tensors do not fit ``config``."""
         b, ny, nx, n_scalars = self.batch_size, config.ny, config.nx, len(config.scalars)
         expected = {
@@ -217,7 +217,7 @@ class FlowState:
             if actual != shape:
                 raise ValueError(f"state field {name!r} has shape {actual}, expected {shape} for {config}")
 
-    def save(self, path: str | os.PathLike[str], config: RBCConfig) -> None:
+    def save(self, path: str | os.PathLike[str], config: FlowConfig) -> None:
         """Write the state with its config; the file is replaced atomically, so a crash loses nothing."""
         self.check_shapes(config)
         payload = {
@@ -231,7 +231,7 @@ class FlowState:
         os.replace(temporary, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], config: RBCConfig | None = None) -> tuple[FlowState, RBCConfig]:
+    def load(cls, path: str | os.PathLike[str], config: FlowConfig | None = None) -> tuple[FlowState, FlowConfig]:
         """Read a state file; with ``config`` given, a file written for another config is an error.
 
         :return: the state (on the CPU, in the file's dtype) and the config it was written for.
@@ -247,7 +247,7 @@ class FlowState:
             raise ValueError(f"file {path!r} is not a {STATE_FORMAT} file")
         if payload.get("version") != STATE_VERSION:
             raise ValueError(f"flow state file {path!r} has version {payload.get('version')}, expected {STATE_VERSION}")
-        stored = RBCConfig.from_dict(payload["config"])
+        stored = config_from_dict(payload["config"])
         if config is not None and not configs_match(stored, config):
             raise ValueError(f"flow state file {path!r} was written for {stored}, not for {config}")
         state = cls(**payload["tensors"])
@@ -278,7 +278,7 @@ def _field_values(name: str, spec: FieldSpec, x: Tensor, y: Tensor) -> Tensor:
     return field
 
 
-def configs_match(first: RBCConfig, second: RBCConfig) -> bool:
+def configs_match(first: FlowConfig, second: FlowConfig) -> bool:
     """Same type and the same parameters up to float round-off (``2*pi`` written and read back)."""
     if type(first) is not type(second):
         return False
