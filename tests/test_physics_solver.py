@@ -181,3 +181,14 @@ def test_resetting_one_environment_leaves_the_others(small_config):
     batch.advance(1.5)
     fresh.advance(1.5)  # the reset environment starts afresh, with an Euler first step
     torch.testing.assert_close(batch.state.scalars[1:], fresh.state.scalars, rtol=0, atol=1e-12)
+
+
+def test_inductor_notes_are_silenced_only_inside_the_compiled_step(small_config):
+    import logging
+    import warnings
+
+    solver = BoussinesqSolver(small_config, 1, compile=True, state=load_baseline(small_config))
+    solver.advance(0.5)
+    assert solver.compiled
+    assert not any("complex operators" in str(getattr(entry[1], "pattern", entry[1])) for entry in warnings.filters)
+    assert logging.getLogger("torch._inductor.ir").filters == []

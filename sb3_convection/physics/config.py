@@ -339,8 +339,8 @@ class SchemeConfig:
     :param name: ``"ab2cn"``: Adams-Bashforth 2 for advection, buoyancy and x-diffusion, Crank-Nicolson for the
         stiff y-diffusion (the fast default). ``"paper"``: Adams-Bashforth 2 for everything, as in the paper.
     :param cfl: target Courant number ``dt (max|u|/dx + max|v|/dy)`` of a planned step, for accuracy (it may
-        drift up to 10 % above while the step is kept). The default 1.25 changes the transient Nu by about
-        1.6e-4 against a ``dt = 0.002`` reference (``benchmarks/solver_speed.py``).
+        drift up to 10 % above while the step is kept). ``benchmarks/solver_speed.py`` measures what the
+        default 1.25 changes in the transient Nu against a ``dt = 0.002`` reference (``docs/physics.md``).
     :param dt_max: upper bound on the step (accuracy, not stability, sets it for ``"ab2cn"``).
     :param fixed_dt: if set, every step has this size (the paper's 750 substeps per 1.5 time units are
         ``fixed_dt=0.002``); the limits are then only checked, and a step beyond the stable one is a divergence.

@@ -36,10 +36,11 @@ independent simulations that only share the tensor operations.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import torch
@@ -76,10 +77,26 @@ from sb3_convection.physics.state import FlowState, SimulationDiverged
 
 Tensor = torch.Tensor
 
-# inductor reports that it leaves the FFTs' complex tensors to ATen and, behind the C++ wrapper, that it calls
-# the inverse FFT through its generic operator path: both are the intended split here, not a problem to report
-warnings.filterwarnings("ignore", message="Torchinductor does not support code generation for complex operators")
-logging.getLogger("torch._inductor.ir").addFilter(lambda record: "missing a c-shim" not in record.getMessage())
+
+@contextlib.contextmanager
+def _inductor_notes_silenced() -> Iterator[None]:
+    """Silence, inside the block only, two notes inductor emits while it compiles the step.
+
+    It reports that it leaves the FFTs' complex tensors to ATen and, behind the C++ wrapper, that it calls the
+    inverse FFT through its generic operator path: both are the intended split here, not a problem to report.
+    """
+
+    def no_shim_note(record: logging.LogRecord) -> bool:
+        return "missing a c-shim" not in record.getMessage()
+
+    logger = logging.getLogger("torch._inductor.ir")
+    logger.addFilter(no_shim_note)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Torchinductor does not support code generation for complex operators")
+            yield
+    finally:
+        logger.removeFilter(no_shim_note)
 
 
 def _wall_sign(kind: str) -> float:
@@ -207,9 +224,8 @@ class BoussinesqSolver:
         self._plan_function: Callable[..., tuple] = self._first_plan
         self._physics_function: Callable[..., tuple] = self._masked_step
         if self.compiled:
-            # on CPU, a C++ wrapper around the generated kernels instead of a Python one: about 20 % faster per
-            # step at B = 1 and 4 % at B = 32 (side by side in one process), for about 12 s more on a cold first
-            # compile; elsewhere it is unmeasured
+            # on CPU, a C++ wrapper around the generated kernels instead of a Python one: cheaper steps for a
+            # longer first compile (measured in docs/physics.md); elsewhere it is unmeasured
             options = {"cpp_wrapper": self.device.type == "cpu"}
             self._plan_function = torch.compile(self._first_plan, dynamic=False, options=options)
             self._physics_function = torch.compile(self._masked_step, dynamic=False, options=options)
@@ -517,7 +533,7 @@ class BoussinesqSolver:
         """The step to plan and the largest step to keep, ``(B,)`` float64 each.
 
         The planned step is the smallest of the step at the target Courant number ``cfl``, the stable step
-        less a headroom of ``CFL_DRIFT`` and ``dt_max``. A planned step is kept while it stays within
+        less a headroom of ``STABILITY_HEADROOM`` and ``dt_max``. A planned step is kept while it stays within
         ``1 + CFL_DRIFT`` of the Courant and ``dt_max`` parts and below the stable step itself, so the
         drift never leaves the stability bound.
 
@@ -763,7 +779,10 @@ class BoussinesqSolver:
     def _call_compiled(self, function: Callable[..., tuple], *args: Tensor | tuple[Tensor, ...] | bool) -> tuple:
         """Call ``function`` (a method that runs a compiled graph) and fall back to eager where compilation fails."""
         try:
-            return function(*args)
+            if not self.compiled:
+                return function(*args)
+            with _inductor_notes_silenced():
+                return function(*args)
         except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
             if not self.compiled:
                 raise
