@@ -40,6 +40,7 @@ import argparse
 import functools
 import math
 import multiprocessing
+import os
 import platform
 import statistics
 import time
@@ -78,8 +79,17 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="seed of the random actions")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--workers", type=int, default=1, help="processes that run the regimes (one thread each)")
-    parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "solver_stability.json")
-    return parser.parse_args()
+    parser.add_argument(
+        "--cost-only",
+        action="store_true",
+        help="only the cost comparison, to results/solver_stability_cost.json unless --output says otherwise",
+    )
+    parser.add_argument("--output", type=Path, help="default: results/solver_stability.json")
+    args = parser.parse_args()
+    if args.output is None:
+        name = "solver_stability_cost.json" if args.cost_only else "solver_stability.json"
+        args.output = Path(__file__).parent / "results" / name
+    return args
 
 
 class InstrumentedSolver(BoussinesqSolver):
@@ -277,6 +287,7 @@ def cost_comparison(quick: bool, seed: int) -> dict:
     config = RBCConfig()
     actuation = WallActuation(config.nx, N_SEGMENTS)
     rounds, sample_actions = (3, 4) if quick else (7, 10)
+    load = os.getloadavg()
     results = {}
     solvers = {}
     for batch in (1, 8):
@@ -312,7 +323,7 @@ def cost_comparison(quick: bool, seed: int) -> dict:
         row["time_ratio"] = row["default"]["seconds_per_episode_per_env"] / row["former"]["seconds_per_episode_per_env"]
         row["steps_ratio"] = row["default"]["steps_per_time_unit"] / row["former"]["steps_per_time_unit"]
         results[f"B{batch}"] = row
-    return {"rounds": rounds, "sample_time_units": sample_actions * ACTION_TIME, "by_batch": results}
+    return {"rounds": rounds, "sample_time_units": sample_actions * ACTION_TIME, "by_batch": results, "load": load}
 
 
 def markdown(summary: dict) -> str:
@@ -338,9 +349,11 @@ def markdown(summary: dict) -> str:
     if failures:
         lines += ["", "| case | env | time | reason | field |", "|---|---|---|---|---|"]
         lines += [f"| {key} | {d['env']} | {d['time']:.2f} | {d['reason']} | {d['field']} |" for key, d in failures]
-    cost = summary["cost"]
-    lines += [
-        "",
+    return "\n".join([*lines, "", cost_table(summary["cost"])])
+
+
+def cost_table(cost: dict) -> str:
+    lines = [
         f"Cost at Ra 1e4, 96x64, compiled: medians of {cost['rounds']} samples of {cost['sample_time_units']:g} time units "
         "of random actions at the cap, the configurations in turns",
         "",
@@ -355,12 +368,24 @@ def markdown(summary: dict) -> str:
                 f"| {batch[1:]} | {name} | {figures['seconds_per_episode_per_env']:.2f} | "
                 f"{figures['steps_per_time_unit']:.1f} | {ratios} |"
             )
+    load = ", ".join(f"{value:.1f}" for value in cost["load"])
+    lines += ["", f"Load average (1, 5, 15 min) at the start: {load} on {os.cpu_count()} cores"]
     return "\n".join(lines)
 
 
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
+    header = {
+        "device_name": platform.processor() or platform.machine(),
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+    }
+    if args.cost_only:
+        cost = cost_comparison(args.quick, args.seed)
+        table = f"{header['threads']} thread(s), torch {header['torch']}, {header['device_name']}\n\n{cost_table(cost)}"
+        save_results(args.output, {**header, "quick": args.quick, "seed": args.seed, "cost": cost}, table)
+        return
     run = functools.partial(regime_runs, quick=args.quick, seed=args.seed, threads=args.threads)
     if args.workers > 1:
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
@@ -370,9 +395,7 @@ def main() -> None:
     cases = {key: case for part in parts for key, case in part.items()}
     cost = cost_comparison(args.quick, args.seed)
     summary = {
-        "device_name": platform.processor() or platform.machine(),
-        "threads": torch.get_num_threads(),
-        "torch": torch.__version__,
+        **header,
         "quick": args.quick,
         "seed": args.seed,
         "cases": cases,
