@@ -11,7 +11,10 @@
   (10 agents, 4 x 32 x 15 patches, a 4 x 32 x 48 global state), at the paper's batch size (32 blocks, so
   320 actor evaluations; for ``CnnGruPolicy`` 32 windows of 16 steps of whole blocks, 4 of them burn-in),
   policy delay 2; the same statistic;
-* the four update configurations (two algorithms, two policies) live in one worker process each version
+* ConvTD3's recurrent policy is also timed with one encoder for actor and critic (``CnnGruPolicy+shared``:
+  ``policy_kwargs={"share_features_extractor": True}``, off by default, not the paper's), and the JSON gains
+  ``ratio_shared_encoder_to_feedforward``;
+* the update configurations (two algorithms, two policies, and the shared encoder) live in one worker process each version
   and take turns: every round times ``--gradient-steps`` steps of each in turn, so a load that drifts
   during the run reaches all of them alike; the JSON has every round and, per algorithm,
   ``ratio_recurrent_to_feedforward`` (of the medians);
@@ -56,6 +59,9 @@ from results_io import save_results
 
 POLICIES = ("CnnPolicy", "CnnGruPolicy")
 ALGORITHMS = ("ConvTD3", "MADDPG")
+# ConvTD3's recurrent policy with one encoder for actor and critic (share_features_extractor, off by default)
+SHARED_ENCODER = "CnnGruPolicy+shared"
+CONFIGURATIONS = {"ConvTD3": (*POLICIES, SHARED_ENCODER), "MADDPG": POLICIES}
 
 
 def parse_args() -> argparse.Namespace:
@@ -103,8 +109,16 @@ def fill(model: ConvTD3, transitions: int, rng: np.random.Generator) -> None:
 
 
 def conv_td3_model(policy: str, args: argparse.Namespace) -> ConvTD3:
+    policy_kwargs = {"share_features_extractor": True} if policy == SHARED_ENCODER else None
     model = ConvTD3(
-        policy, OfflineEnv(), batch_size=args.batch_size, buffer_size=2000, learning_starts=16, seed=0, device=args.device
+        policy.removesuffix("+shared"),
+        OfflineEnv(),
+        batch_size=args.batch_size,
+        buffer_size=2000,
+        learning_starts=16,
+        seed=0,
+        device=args.device,
+        policy_kwargs=policy_kwargs,
     )
     fill(model, 1000, np.random.default_rng(0))
     return model
@@ -204,8 +218,12 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     if args.compare_ref is not None:
         versions["reference"] = args.compare_ref
     workers = {version: Worker(directory, args) for version, directory in versions.items()}
+    # the reference version may predate the shared encoder: it times the paper's configurations only
     rounds: dict[tuple[str, str, str], list[float]] = {
-        (version, algorithm, policy): [] for version in versions for algorithm in ALGORITHMS for policy in POLICIES
+        (version, algorithm, policy): []
+        for version in versions
+        for algorithm in ALGORITHMS
+        for policy in (CONFIGURATIONS[algorithm] if version == "current" else POLICIES)
     }
     try:
         for _ in range(args.repeats):
@@ -224,7 +242,7 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                     "seconds_per_gradient_step": statistics.median(rounds[version, algorithm, policy]),
                     "rounds": rounds[version, algorithm, policy],
                 }
-                for policy in POLICIES
+                for policy in (CONFIGURATIONS[algorithm] if version == "current" else POLICIES)
             ]
             for algorithm in ALGORITHMS
         }
@@ -232,10 +250,17 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
             # paired within each round, where both versions met the same load
             for algorithm in ALGORITHMS:
                 for row in rows[algorithm]:
-                    policy = row["policy"]
+                    policy = row["policy"]  # the paper's configurations, which both versions time
                     pairs = zip(rounds["reference", algorithm, policy], rounds["current", algorithm, policy], strict=True)
                     row["speed_up_of_current_median_over_rounds"] = statistics.median(old / new for old, new in pairs)
+        if version == "current":
+            shared = statistics.median(rounds[version, "ConvTD3", SHARED_ENCODER])
+            feedforward = statistics.median(rounds[version, "ConvTD3", "CnnPolicy"])
+            shared_ratio = {"ratio_shared_encoder_to_feedforward": shared / feedforward}
+        else:
+            shared_ratio = {}
         results[version] = {
+            **shared_ratio,
             "updates": rows["ConvTD3"],
             "maddpg_updates": rows["MADDPG"],
             "ratio_recurrent_to_feedforward": {
@@ -295,8 +320,9 @@ def update_table(rows: list[dict], reference: list[dict] | None) -> list[str]:
             f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | {old['seconds_per_gradient_step']:.4f} | "
             f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x | "
             f"{old['speed_up_of_current_median_over_rounds']:.2f}x |"
-            for row, old in zip(rows, reference, strict=True)
+            for row, old in zip(rows, reference, strict=False)  # the reference lacks the shared-encoder row
         ),
+        *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | - | - | - |" for row in rows[len(reference) :]),
     ]
 
 
@@ -326,6 +352,9 @@ def markdown(results: dict) -> str:
         *update_table(results["updates"], reference.get("updates")),
         "",
         ratio_line(results, "ConvTD3"),
+        "",
+        f"{SHARED_ENCODER} (one encoder for actor and critic, off by default) / CnnPolicy per gradient step: "
+        f"{results['ratio_shared_encoder_to_feedforward']:.2f}x of the medians",
         "",
         "| policy | n_envs | s / env step of collection | networks' share |",
         "|---|---|---|---|",
@@ -376,6 +405,7 @@ def main() -> None:
         "ratio_recurrent_to_feedforward_median_over_rounds": updates["current"][
             "ratio_recurrent_to_feedforward_median_over_rounds"
         ],
+        "ratio_shared_encoder_to_feedforward": updates["current"]["ratio_shared_encoder_to_feedforward"],
     }
     if args.compare_ref is not None:
         version_file = args.compare_ref / "REVISION"

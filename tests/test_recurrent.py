@@ -6,12 +6,14 @@ import zipfile
 import numpy as np
 import pytest
 import torch
+from conftest import SMALL, SMALL_ID
 from stable_baselines3.common.buffers import NStepReplayBuffer
 
 from sb3_convection.common.recurrent.collection import RECURRENT_STATE_ATTRIBUTES
 from sb3_convection.common.recurrent.windows import burn_in_actor, temporal_pair_mask
 from sb3_convection.common.torch_layers import GruCore
 from sb3_convection.conv_td3 import ConvTD3
+from sb3_convection.envs import make_convection_vec_env
 
 
 def test_gru_core_resets_at_episode_starts_inside_a_window():
@@ -76,3 +78,34 @@ def test_n_step_returns_as_in_sb3_for_feed_forward_policies_only():
     assert model.replay_buffer.sample(4).discounts is not None
     with pytest.raises(ValueError, match="n_steps=3"):
         pendulum_model("MlpGruPolicy", n_steps=3)
+
+
+def test_a_shared_encoder_is_trained_by_the_critic_alone_and_moves_its_target_once(tmp_path):
+    env = make_convection_vec_env(SMALL_ID, 1, seed=0, **SMALL, episode_length=20)
+    policy_kwargs = {"share_features_extractor": True, "features_extractor_kwargs": {"channels": (4, 8, 8, 8)}}
+    model = ConvTD3(
+        "CnnGruPolicy", env, learning_starts=16, buffer_size=64, batch_size=4, sequence_length=4, burn_in=1,
+        policy_kwargs=policy_kwargs, seed=0, tau=0.25,
+    )  # fmt: skip
+    assert model.actor.features_extractor is model.critic.features_extractor
+    assert model.actor_target.features_extractor is model.critic_target.features_extractor
+    encoder = list(model.critic.features_extractor.parameters())
+    assert not {id(p) for p in encoder} & {id(p) for group in model.actor.optimizer.param_groups for p in group["params"]}
+    model.learn(24)
+    # an actor step with a frozen critic leaves the encoder as it was and trains the actor's own layers
+    for group in model.critic.optimizer.param_groups:
+        group["lr"] = 0.0
+    encoder_before = [p.detach().clone() for p in encoder]
+    head_before = [p.detach().clone() for p in model.actor.own_parameters()]
+    target_before = [p.detach().clone() for p in model.critic_target.features_extractor.parameters()]
+    model._train_on_windows(4, update_actor=True)
+    assert all(torch.equal(before, p) for before, p in zip(encoder_before, encoder, strict=True))
+    assert any(not torch.equal(before, p) for before, p in zip(head_before, model.actor.own_parameters(), strict=True))
+    # the target encoder moved by tau once (with the critic's parameters), not twice (again with the actor's)
+    for before, online, target in zip(
+        target_before, encoder, model.critic_target.features_extractor.parameters(), strict=True
+    ):
+        torch.testing.assert_close(target, 0.75 * before + 0.25 * online)
+    model.save(tmp_path / "shared.zip")
+    loaded = ConvTD3.load(tmp_path / "shared.zip", env=env)
+    assert loaded.actor.features_extractor is loaded.critic.features_extractor and loaded.actor.detach_features

@@ -173,9 +173,17 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
             nn.utils.clip_grad_norm_(module.parameters(), self.max_grad_norm)
         module.optimizer.step()
 
+    @property
+    def _shares_encoder(self) -> bool:
+        """A recurrent policy whose actor reads the critic's encoder (``share_features_extractor``)."""
+        return self.recurrent and self.policy.share_features_extractor
+
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        if self._shares_encoder:  # the shared encoder moved with the critic's parameters
+            polyak_update(self.actor.own_parameters(), self.actor_target.own_parameters(), self.tau)
+        else:
+            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
         polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
@@ -229,17 +237,22 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
 
     def _train_on_windows(self, batch_size: int, update_actor: bool) -> dict[str, float]:
         data = self.replay_buffer.sample_sequences(batch_size, self.sequence_length, env=self._vec_normalize_env)
-        observations, starts, burn = data.observations, data.episode_starts, self.burn_in
+        observations, starts, burn, shared = data.observations, data.episode_starts, self.burn_in, self._shares_encoder
         with torch.no_grad(), record_function("update/targets"):
             # the targets run over the window from the stored states, then one step further on each next
             # observation from the state after the step it follows
-            actor_features, next_actor_features = window_features(self.actor_target, data)
+            if shared:  # one encoder for the target pair
+                critic_features, next_critic_features = window_features(self.critic_target, data)
+                actor_features, next_actor_features = critic_features, next_critic_features
+            else:
+                actor_features, next_actor_features = window_features(self.actor_target, data)
             target_actor_states = self.actor_target.core(actor_features, data.actor_states, starts)
             next_actor_states = self.actor_target.core.step(
                 next_actor_features.flatten(0, 1), target_actor_states.flatten(0, 1)
             )
             next_actions = self._smoothed_target_actions(self.actor_target.mu(next_actor_states))
-            critic_features, next_critic_features = window_features(self.critic_target, data)
+            if not shared:
+                critic_features, next_critic_features = window_features(self.critic_target, data)
             target_critic_states = self.critic_target.core(critic_features, data.critic_states, starts)
             next_critic_states = self.critic_target.core.step(
                 next_critic_features.flatten(0, 1), target_critic_states.flatten(0, 1)
@@ -248,17 +261,27 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
             target_q = data.rewards[burn:] + (1 - data.dones[burn:]) * self.gamma * next_q.view_as(data.rewards)[burn:]
         with record_function("update/critic"):
             critic_start = data.critic_states
+            burn_features = None
             if burn:
                 with torch.no_grad():
-                    critic_start = self.critic.encode_sequence(observations[:burn], critic_start, starts[:burn])[-1]
-            critic_states = self.critic.encode_sequence(observations[burn:], critic_start, starts[burn:])
+                    burn_features = self.critic.encode(observations[:burn])
+                    critic_start = self.critic.core(burn_features, critic_start, starts[:burn])[-1]
+            features = self.critic.encode(observations[burn:])
+            critic_states = self.critic.core(features, critic_start, starts[burn:])
             critic_loss = sum(F.mse_loss(q, target_q) for q in self.critic(critic_states, data.actions[burn:]))
             self._optimize(self.critic, critic_loss)
         logs = {"critic_loss": float(critic_loss.detach())}
         if update_actor:
             with record_function("update/actor"):
-                actor_start, previous = burn_in_actor(self.actor, observations, data.actor_states, starts, burn)
-                actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
+                # a shared encoder's features of the window, from before the critic's step, serve the actor
+                window = None
+                if shared:
+                    window = features.detach() if burn_features is None else torch.cat((burn_features, features.detach()))
+                actor_start, previous = burn_in_actor(self.actor, observations, data.actor_states, starts, burn, window)
+                if shared:
+                    actions, _ = self.actor.act_on_features(window[burn:], actor_start, starts[burn:])
+                else:
+                    actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
                 previous_actions = torch.cat((previous[None], actions[:-1]))
                 mask = temporal_pair_mask(starts, burn)
                 # the critic's states of the window from before its step: the actor's objective reads the

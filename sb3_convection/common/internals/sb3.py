@@ -7,9 +7,10 @@ Why each is needed:
   they call (``_update_learning_rate``, ``_n_updates``, ``_vec_normalize_env``, ``_last_obs``,
   ``_wrap_env``): ConvTD3 and MADDPG are SB3 TD3 subclasses with recurrent collection, a block buffer and
   their own ``train``; SB3 offers no public hook for either.
-* Policy construction (``_update_features_extractor``, ``_get_constructor_parameters``, ``_predict``,
-  ``actor_kwargs``, ``critic_kwargs``): the recurrent and centralised policies build their own actor and
-  critic from TD3Policy's arguments, as SB3's ``make_actor``/``make_critic`` do.
+* Policy construction (``_build``, ``_update_features_extractor``, ``_get_constructor_parameters``,
+  ``_predict``, ``actor_kwargs``, ``critic_kwargs``): the recurrent and centralised policies build their own
+  actor and critic from TD3Policy's arguments, as SB3's ``make_actor``/``make_critic`` do, and the recurrent
+  policy's shared encoder leaves the actor's optimizer without the encoder that SB3's ``_build`` gives it.
 * Buffers (``_normalize_obs``, ``_normalize_reward``): the sequence and block buffers normalise their
   samples as ``ReplayBuffer.sample`` does, with a ``VecNormalize``.
 * VecEnv seeding (``_seeds``, ``_options``, ``_reset_seeds``, ``_reset_options``, ``_get_indices``): the
@@ -35,6 +36,7 @@ PRIVATE_NAMES: dict[str, tuple[str, ...]] = {
         "_last_obs",
     ),
     "stable_baselines3.td3.policies:TD3Policy": (
+        "_build",
         "_update_features_extractor",
         "_get_constructor_parameters",
         "_predict",

@@ -55,6 +55,8 @@ class RecurrentActor(BasePolicy):
     :param hidden_size: GRU width.
     :param activation_fn: activation of the head's hidden layers.
     :param normalize_images: divide uint8 images by 255 (flow fields are floats and are left alone).
+    :param detach_features: read the extractor's features without gradient (the extractor is the critic's
+        and trained by it alone: :class:`RecurrentTD3Policy`'s ``share_features_extractor``).
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class RecurrentActor(BasePolicy):
         hidden_size: int = 64,
         activation_fn: type[nn.Module] = nn.LeakyReLU,
         normalize_images: bool = False,
+        detach_features: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -79,6 +82,7 @@ class RecurrentActor(BasePolicy):
         self.features_dim = features_dim
         self.hidden_size = hidden_size
         self.activation_fn = activation_fn
+        self.detach_features = detach_features
         self.core = GruCore(features_dim, hidden_size)
         self.mu = nn.Sequential(
             *create_mlp(hidden_size, get_action_dim(action_space), net_arch, activation_fn, squash_output=True)
@@ -92,21 +96,35 @@ class RecurrentActor(BasePolicy):
             features_dim=self.features_dim,
             hidden_size=self.hidden_size,
             activation_fn=self.activation_fn,
+            detach_features=self.detach_features,
         )
         return data
 
+    def _features(self, features: Tensor) -> Tensor:
+        return features.detach() if self.detach_features else features
+
+    def own_parameters(self) -> list[nn.Parameter]:
+        """The parameters this actor trains: all, or all but a shared extractor's (``detach_features``)."""
+        if not self.detach_features:
+            return list(self.parameters())
+        return [param for name, param in self.named_parameters() if not name.startswith("features_extractor.")]
+
     def encode(self, observations: Tensor) -> Tensor:
         """Features ``(..., features_dim)`` of observations ``(..., *obs)`` (any leading dimensions)."""
-        return encode(self, observations)
+        return self._features(encode(self, observations))
+
+    def act_on_features(self, features: Tensor, hidden: Tensor, episode_starts: Tensor) -> tuple[Tensor, Tensor]:
+        """Actions ``(L, B, A)`` and states after each step ``(L, B, H)`` over a window's features ``(L, B, F)``."""
+        states = self.core(features, hidden, episode_starts)
+        return self.mu(states), states
 
     def forward_sequence(self, observations: Tensor, hidden: Tensor, episode_starts: Tensor) -> tuple[Tensor, Tensor]:
         """Actions ``(L, B, A)`` and states after each step ``(L, B, H)`` over a window ``(L, B, *obs)``."""
-        states = self.core(self.encode(observations), hidden, episode_starts)
-        return self.mu(states), states
+        return self.act_on_features(self.encode(observations), hidden, episode_starts)
 
     def forward(self, observations: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
         """One step for independent states: actions ``(N, A)`` and the next states ``(N, H)``."""
-        states = self.core.step(self.extract_features(observations, self.features_extractor), hidden)
+        states = self.core.step(self._features(self.extract_features(observations, self.features_extractor)), hidden)
         return self.mu(states), states
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> Tensor:
@@ -127,7 +145,7 @@ class RecurrentCritic(BaseModel):
     :param activation_fn: activation of the heads.
     :param normalize_images: divide uint8 images by 255.
     :param n_critics: number of Q heads.
-    :param share_features_extractor: accepted for SB3's signature; the critic always has its own.
+    :param share_features_extractor: the extractor is the actor's as well (:class:`RecurrentTD3Policy`).
     """
 
     def __init__(
@@ -180,6 +198,11 @@ class RecurrentTD3Policy(TD3Policy):
     :meth:`predict` carries the actor's state: ``state`` is ``(n_envs, hidden_size)`` (zeros when ``None``)
     and is zeroed where ``episode_start`` is set, as SB3's ``evaluate_policy`` expects.
 
+    :param share_features_extractor: one convolutional encoder for actor and critic, trained by the critic
+        alone; the actor reads its features without gradient (SAC-AE and DrQ practice, not the paper's, which
+        gives each network its own). Each GRU keeps its own weights. A recurrent update then encodes every
+        window once per network pair instead of twice (ConvTD3), about halving the convolutions' cost. Off
+        by default.
     :param hidden_size: GRU width of the actor and the critic.
     Other parameters as SB3's ``TD3Policy``; ``net_arch["pi"]`` is the actor head between the GRU and the output.
     """
@@ -202,8 +225,6 @@ class RecurrentTD3Policy(TD3Policy):
         share_features_extractor: bool = False,
         hidden_size: int = 64,
     ) -> None:
-        if share_features_extractor:
-            raise ValueError("recurrent TD3 policies keep separate actor and critic extractors")
         self.hidden_size = hidden_size
         super().__init__(
             observation_space,
@@ -222,11 +243,22 @@ class RecurrentTD3Policy(TD3Policy):
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> RecurrentActor:  # type: ignore[override]
         kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return RecurrentActor(**kwargs, hidden_size=self.hidden_size).to(self.device)
+        actor = RecurrentActor(**kwargs, hidden_size=self.hidden_size, detach_features=self.share_features_extractor)
+        return actor.to(self.device)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> RecurrentCritic:  # type: ignore[override]
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         return RecurrentCritic(**kwargs, hidden_size=self.hidden_size).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)
+        if self.share_features_extractor:
+            # SB3's actor optimizer also trains the shared extractor; here the critic alone does
+            self.actor.optimizer = self.optimizer_class(
+                self.actor.own_parameters(),
+                lr=lr_schedule(1),  # type: ignore[call-arg]
+                **self.optimizer_kwargs,
+            )
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "hidden_size": self.hidden_size}

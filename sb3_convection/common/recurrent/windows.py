@@ -38,7 +38,12 @@ def window_features(network: RecurrentActor | RecurrentCritic, data: SequenceSam
 
 
 def burn_in_actor(
-    actor: RecurrentActor, observations: Tensor, states: Tensor, episode_starts: Tensor, burn_in: int
+    actor: RecurrentActor,
+    observations: Tensor,
+    states: Tensor,
+    episode_starts: Tensor,
+    burn_in: int,
+    features: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """The actor's states after the burn-in steps and its action at the last of them, without gradient.
 
@@ -47,12 +52,17 @@ def burn_in_actor(
     :param states: ``(B, H)``, the stored states at the window's first step.
     :param episode_starts: ``(L, B)``.
     :param burn_in: steps to warm up; with none, the stored states and zero actions are returned.
+    :param features: ``(L, B, F)``, the window's features where they are already encoded (a shared encoder),
+        read instead of the observations.
     :return: ``(B, H)`` states and ``(B, A)`` the previous action of the first step after the burn-in.
     """
     if not burn_in:
         return states, states.new_zeros(states.shape[0], get_action_dim(actor.action_space))
     with torch.no_grad():
-        actions, burn_states = actor.forward_sequence(observations[:burn_in], states, episode_starts[:burn_in])
+        if features is None:
+            actions, burn_states = actor.forward_sequence(observations[:burn_in], states, episode_starts[:burn_in])
+        else:
+            actions, burn_states = actor.act_on_features(features[:burn_in], states, episode_starts[:burn_in])
     return burn_states[-1], actions[-1]
 
 

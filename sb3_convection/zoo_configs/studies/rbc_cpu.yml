@@ -44,6 +44,10 @@ runs:
      params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: null}, seeds: [0, 1, 2], episodes: 150}
   - {name: conv_td3-gru-small, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
      params: *small_single, seeds: [0, 1, 2], episodes: 150}
+  # not the paper's: one convolutional encoder for actor and critic, trained by the critic (SAC-AE, DrQ)
+  - {name: conv_td3-gru-shared-small, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_single, policy_kwargs: "dict(hidden_size=64, net_arch=dict(pi=[], qf=[256, 256]), share_features_extractor=True)"},
+     seeds: [0, 1, 2], episodes: 150}
   - {name: td3-cnn-small, algo: td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
   - {name: sac-cnn-small, algo: sac, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
