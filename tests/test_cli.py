@@ -218,7 +218,8 @@ def test_every_config_section_builds_its_model(algo, env_id):
     )
     model = config.build_model(algo, hyperparams, env, seed=0, device="cpu")
     assert isinstance(model, config.algorithm_class(algo))
-    rows_per_env = 10 if env_id in env_factory.MULTI_AGENT_ENVS else 1  # one row per agent
+    # one row per agent: the task's segments
+    rows_per_env = env_factory.task_of(env_id, {}).n_segments if env_id in env_factory.MULTI_AGENT_ENVS else 1
     assert model.n_envs == hyperparams.get("n_envs", 1) * rows_per_env
     for key in ("gamma", "batch_size", "tau", "n_steps", "n_epochs", "learning_starts", "max_grad_norm", "sequence_length"):
         if key in hyperparams:
@@ -228,8 +229,8 @@ def test_every_config_section_builds_its_model(algo, env_id):
         assert model.action_penalties == ActionPenalties(*coefs) and model.burn_in == hyperparams["burn_in"]
     if hyperparams.get("noise_type") == "decaying-normal":
         assert isinstance(model.action_noise, DecayingNormalActionNoise)
-        steps_per_episode = 200 if env_id in ("sb3_convection/RBC-v0", MARL) else 50
-        # the noise counts samples of every row: a multi-agent flow's episode is 10 rows' episodes
+        steps_per_episode = env_factory.task_of(env_id, hyperparams.get("env_kwargs", {})).episode_length
+        # the noise counts samples of every row: a multi-agent flow's episode is N rows' episodes
         assert model.action_noise.decay_steps == hyperparams["noise_decay_episodes"] * steps_per_episode * rows_per_env
     env.close()
 

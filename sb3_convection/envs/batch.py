@@ -10,15 +10,20 @@ centres, averaged over ``f x f`` blocks of cells (``f = observation_downsample``
 
 * channel 0: ``(T - (T_H + T_C) / 2) / (T_H - T_C)``, so -0.5 at the top wall and +0.5 at the mean bottom wall;
 * channels 1, 2: ``u`` and ``v`` in free-fall units (order 1 already; ``u`` averaged from the faces);
-* channel 3 (optional): the previous action after clipping, zero mean and cap (``a~``), each column holding
-  the value of the segment that contains its centre (zero after a reset).
+* channel 3, double-diffusive convection only: the salinity ``S / dS - 1/2``, +0.5 in the salty bottom layer
+  and -0.5 in the fresh top one at the start of an episode;
+* the last channel (optional): the previous action after clipping, zero mean and cap (``a~``), each column
+  holding the value of the segment that contains its centre (zero after a reset).
+
+Besides the Nusselt numbers, a double-diffusive batch measures the salinity (:data:`SALINITY_DIAGNOSTICS`: the
+three Sherwood numbers of :mod:`sb3_convection.physics.diagnostics` and the variance ``sigma_S^2``).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -28,11 +33,16 @@ from sb3_convection.envs.actuation import WallActuation
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.physics import (
     BoussinesqSolver,
+    FlowConfig,
     FlowState,
     SimulationDiverged,
     local_nusselt,
     nusselt,
     roll_count,
+    scalar_variance,
+    sherwood_dissipation,
+    sherwood_midplane,
+    sherwood_volume,
 )
 from sb3_convection.physics.baseline import cached_baseline
 from sb3_convection.physics.diagnostics import HALF_HEIGHT
@@ -40,6 +50,15 @@ from sb3_convection.physics.diagnostics import HALF_HEIGHT
 logger = logging.getLogger(__name__)
 
 Tensor = torch.Tensor
+
+SALINITY = "S"  # the name of the salinity among a config's scalars
+# the info keys of a flow with salinity, and the diagnostics of the state they hold, ``(B,)`` each
+SALINITY_DIAGNOSTICS: dict[str, Callable[[FlowState, FlowConfig], Tensor]] = {
+    "sherwood_volume": sherwood_volume,
+    "sherwood_midplane": sherwood_midplane,
+    "sherwood_dissipation": sherwood_dissipation,
+    "salinity_variance": scalar_variance,
+}
 
 
 def check_actions(actions: np.ndarray | Tensor, expected_shape: tuple[int, ...]) -> np.ndarray:
@@ -67,6 +86,7 @@ class BatchStep:
     :param rolls: ``(B,)`` number of convection rolls.
     :param truncated: ``(B,)`` the episode ended (time limit or divergence).
     :param diverged: ``(B,)`` the simulation diverged during this period.
+    :param salinity: ``(B,)`` per key of :data:`SALINITY_DIAGNOSTICS` (none without salinity).
     """
 
     observation: np.ndarray
@@ -75,6 +95,20 @@ class BatchStep:
     rolls: np.ndarray
     truncated: np.ndarray
     diverged: np.ndarray
+    salinity: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def update(self, other: BatchStep, indices: np.ndarray | list[int]) -> None:
+        """Take the measurements (observation, Nusselt numbers, rolls, salinity) of ``indices`` from ``other``."""
+        for name in ("observation", "nusselt", "local_nusselt", "rolls"):
+            getattr(self, name)[indices] = getattr(other, name)[indices]
+        for key, values in self.salinity.items():
+            values[indices] = other.salinity[key][indices]
+
+    def measured_copy(self, truncated: np.ndarray, diverged: np.ndarray) -> BatchStep:
+        """A copy of the measurements with the episode flags ``truncated`` and ``diverged``."""
+        salinity = {key: values.copy() for key, values in self.salinity.items()}
+        measured = (self.observation, self.nusselt, self.local_nusselt, self.rolls)
+        return BatchStep(*(values.copy() for values in measured), truncated, diverged, salinity)
 
 
 class ConvectionBatch:
@@ -87,6 +121,8 @@ class ConvectionBatch:
     def __init__(self, task: ConvectionTask, batch_size: int = 1) -> None:
         self.task = task
         self.config = task.physics
+        names = [spec.name for spec in self.config.scalars]
+        self._salinity_index = names.index(SALINITY) if SALINITY in names else None
         self.batch_size = batch_size
         dtype = task.torch_dtype
         self.solver = BoussinesqSolver(
@@ -133,11 +169,9 @@ class ConvectionBatch:
         self.elapsed_steps[indices] = 0
         self.finished[indices] = False
         measured = self._measure()
-        observation = self.observe()
-        for name in ("nusselt", "local_nusselt", "rolls"):
-            getattr(self._last, name)[indices] = getattr(measured, name)[indices]
-        self._last.observation[indices] = observation[indices]
-        return observation[indices]
+        measured.observation = self.observe()
+        self._last.update(measured, indices)
+        return measured.observation[indices]
 
     def step(self, actions: np.ndarray | Tensor) -> BatchStep:
         """Apply one action per segment and environment, ``(B, N)``, for ``task.action_duration``.
@@ -174,15 +208,10 @@ class ConvectionBatch:
         self.elapsed_steps += 1
         measured = self._measure()
         measured.observation = self.observe()
-        healthy = ~diverged
-        for name in ("observation", "nusselt", "local_nusselt", "rolls"):
-            getattr(self._last, name)[healthy] = getattr(measured, name)[healthy]
+        self._last.update(measured, np.flatnonzero(~diverged))
         truncated = diverged | (self.elapsed_steps >= task.episode_length)
         self.finished |= truncated
-        last = self._last
-        return BatchStep(
-            last.observation.copy(), last.nusselt.copy(), last.local_nusselt.copy(), last.rolls.copy(), truncated, diverged
-        )
+        return self._last.measured_copy(truncated, diverged)
 
     # ----------------------------------------------------------------------------------------------
     def observe(self) -> np.ndarray:
@@ -191,7 +220,10 @@ class ConvectionBatch:
         temperature = (state.temperature - 0.5 * (config.t_bottom + config.t_top)) / config.delta_t
         u = 0.5 * (state.u + torch.roll(state.u, -1, dims=-1))
         v = 0.5 * (state.v[:, 1:] + state.v[:, :-1])
-        fields = torch.stack((temperature, u, v), dim=1)
+        channels = [temperature, u, v]
+        if self._salinity_index is not None:
+            channels.append(state.scalars[:, self._salinity_index] / config.delta_s - 0.5)
+        fields = torch.stack(channels, dim=1)
         if factor > 1:
             fields = F.avg_pool2d(fields, factor)
         if self.task.previous_action_channel:
@@ -203,8 +235,13 @@ class ConvectionBatch:
         state = self.solver.state
         values = nusselt(state, self.config).double().cpu().numpy()
         local = local_nusselt(state, self.config, self.task.n_segments, self.task.local_nusselt_wall)
+        salinity = {}
+        if self._salinity_index is not None:
+            for key, diagnostic in SALINITY_DIAGNOSTICS.items():
+                salinity[key] = diagnostic(state, self.config).double().cpu().numpy()
         empty = np.zeros(self.batch_size, dtype=bool)
-        return BatchStep(np.empty(0, np.float32), values, local.double().cpu().numpy(), roll_count(state), empty, empty)
+        local_values = local.double().cpu().numpy()
+        return BatchStep(np.empty(0, np.float32), values, local_values, roll_count(state), empty, empty, salinity)
 
     def _shifted_baseline(self, shifts: list[int]) -> FlowState:
         def roll(tensor: Tensor) -> Tensor:
@@ -224,6 +261,7 @@ class ConvectionBatch:
             "time": float(self.elapsed_steps[index] * self.task.action_duration),
             "rolls": int(source.rolls[index]),
             "simulation_diverged": bool(step is not None and step.diverged[index]),
+            **{key: float(values[index]) for key, values in source.salinity.items()},
         }
 
     def flow_state(self, index: int) -> FlowState:
@@ -231,4 +269,4 @@ class ConvectionBatch:
         return self.solver.state.map(lambda t: t[index : index + 1].clone())
 
 
-__all__ = ["BatchStep", "ConvectionBatch", "check_actions"]
+__all__ = ["SALINITY_DIAGNOSTICS", "BatchStep", "ConvectionBatch", "check_actions"]

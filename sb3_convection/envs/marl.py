@@ -13,7 +13,9 @@ observation, for a centralised critic.
 
 Two implementations: :class:`RBCMarlEnv`, a PettingZoo ``ParallelEnv`` (one flow), and
 :class:`MultiAgentConvectionVecEnv`, an SB3 VecEnv with one row per agent of ``n_flows`` flows simulated
-as one batch. They give the same transitions for the same seeds and actions.
+as one batch. They give the same transitions for the same seeds and actions. Both serve either flow of
+:class:`~sb3_convection.envs.task.ConvectionTask`: ``flow="ddc"`` with the keywords of
+:data:`~sb3_convection.envs.task.DDC_TASK` is the double-diffusive task (:mod:`sb3_convection.envs.ddc_marl_v0`).
 """
 
 from __future__ import annotations
@@ -86,8 +88,9 @@ class RBCMarlEnv(ParallelEnv):
     All agents act at once; every step needs one action in [-1, 1] (shape ``(1,)``) per live agent. The
     episode is truncated for every agent after ``episode_length`` steps (or on divergence, with
     ``info["simulation_diverged"]``); agents are then removed, as PettingZoo expects. Each agent's info
-    holds the flow's ``nusselt``, ``nusselt_depth``, ``time``, ``rolls``, ``simulation_diverged`` and its own
-    ``local_nusselt``.
+    holds the flow's ``nusselt``, ``nusselt_depth``, ``time``, ``rolls``, ``simulation_diverged`` (and its
+    salinity's Sherwood numbers and variance, with ``flow="ddc"``) and its own ``local_nusselt``. The
+    metadata's name is ``"rbc_marl_v0"`` or ``"ddc_marl_v0"``, after the flow.
 
     :param render_mode: ``"rgb_array"`` or ``None``.
     :param task_kwargs: the parameters of :class:`ConvectionTask` (``local_weight`` defaults to 0.0015).
@@ -100,6 +103,7 @@ class RBCMarlEnv(ParallelEnv):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.task = ConvectionTask.from_kwargs(MULTI_AGENT_DEFAULTS, **task_kwargs)
+        self.metadata = {**self.metadata, "name": f"{self.task.flow}_marl_v0"}
         self._batch = ConvectionBatch(self.task, 1)
         self.possible_agents = [f"segment_{j}" for j in range(self.task.n_segments)]
         self.agents: list[str] = []
@@ -254,7 +258,7 @@ def make_marl_vec_env(
     :param seed: seed of flow 0 (flow ``k`` gets ``seed + k``).
     :param monitor: wrap in SB3's ``VecMonitor`` (per-row episode statistics).
     :param render_mode: ``"rgb_array"`` or ``None``.
-    :param task_kwargs: the parameters of :class:`ConvectionTask`.
+    :param task_kwargs: the parameters of :class:`ConvectionTask` (``**DDC_TASK`` for the double-diffusive task).
     """
     venv: VecEnv = MultiAgentConvectionVecEnv(n_envs, render_mode=render_mode, **task_kwargs)
     if seed is not None:

@@ -1,4 +1,5 @@
-"""The single-agent Gymnasium environment ``sb3_convection/RBC-v0`` (paper, sections 3.1, 3.3 and 3.4)."""
+"""The single-agent Gymnasium environment: ``sb3_convection/RBC-v0`` (paper, sections 3.1, 3.3 and 3.4) and
+``sb3_convection/DDC-v0`` (section 7)."""
 
 from __future__ import annotations
 
@@ -11,12 +12,12 @@ from gymnasium import spaces
 
 from sb3_convection.envs.batch import ConvectionBatch, check_actions
 from sb3_convection.envs.task import ConvectionTask
-from sb3_convection.physics import FlowState, RBCConfig
+from sb3_convection.physics import FlowConfig, FlowState
 
 RENDER_SCALE = 4  # pixels per solver cell
 
 
-def temperature_image(state: FlowState, config: RBCConfig, index: int = 0) -> np.ndarray:
+def temperature_image(state: FlowState, config: FlowConfig, index: int = 0) -> np.ndarray:
     """An RGB image ``(ny * 4, nx * 4, 3)`` uint8 of one environment's temperature, the top wall on top."""
     temperature = state.temperature[index].detach().double().cpu().numpy()
     normalised = (temperature - config.t_top) / config.delta_t  # 0 at the top wall, 1 at the mean bottom wall
@@ -34,19 +35,23 @@ def action_space(n_actions: int) -> spaces.Box:
 
 
 class RBCEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Rayleigh-Benard convection controlled through ``N`` bottom-wall segments by one agent.
+    """Convection controlled through ``N`` bottom-wall segments by one agent: Rayleigh-Benard (``RBC-v0``) or,
+    with ``flow="ddc"``, double-diffusive (``DDC-v0``, :data:`~sb3_convection.envs.task.DDC_TASK`).
 
     Each step holds the wall temperature ``T_H + dT(x)`` made from the action (clipped to [-1, 1], zero
     mean, capped, smoothed: :mod:`sb3_convection.envs.actuation`) for ``action_duration`` time units and
-    returns the reward ``m (n_shift - Nu)`` (``m (Nu - n_shift)`` with ``objective="maximise"``), with the
-    instantaneous Nu at the end of the step in the paper's normalisation. The observation is documented in
-    :mod:`sb3_convection.envs.batch`. Episodes start from the uncontrolled steady state and are truncated
-    after ``episode_length`` actions; they never terminate.
+    returns the reward ``m (n_shift - Nu)`` (``m (Nu - n_shift)`` with ``objective="maximise"``, as in
+    ``DDC-v0``: ``Nu - 10.44``), with the instantaneous Nu at the end of the step in the paper's normalisation.
+    The observation is documented in :mod:`sb3_convection.envs.batch`. Episodes start from the uncontrolled
+    steady state (for DDC: the spun-up flow with fresh salt layers, :mod:`sb3_convection.physics.baseline`) and
+    are truncated after ``episode_length`` actions; they never terminate.
 
     ``info`` holds ``nusselt`` (paper normalisation), ``nusselt_depth`` (conduction = 1),
     ``local_nusselt`` (per segment, paper normalisation), ``time`` (since the episode's start), ``rolls``
-    and ``simulation_diverged``. A diverging simulation truncates the episode with the last valid
-    observation and ``simulation_diverged=True``; the next reset starts clean.
+    and ``simulation_diverged``; with salinity also ``sherwood_volume``, ``sherwood_midplane``,
+    ``sherwood_dissipation`` and ``salinity_variance`` (:func:`~sb3_convection.physics.sherwood_volume` and the
+    others). A diverging simulation truncates the episode with the last valid observation and
+    ``simulation_diverged=True``; the next reset starts clean.
 
     :param render_mode: ``"rgb_array"`` or ``None``.
     :param task_kwargs: the parameters of :class:`ConvectionTask`.
@@ -64,7 +69,7 @@ class RBCEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = action_space(self.task.n_segments)
 
     @property
-    def config(self) -> RBCConfig:
+    def config(self) -> FlowConfig:
         return self._batch.config
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:

@@ -193,7 +193,7 @@ def make_convection_vec_env(
     ``VecMonitor`` (SB3 records episode returns only for VecEnvs it made itself).
 
     :param env_id: a registered id whose entry point is :class:`RBCEnv` (``sb3_convection/RBC-v0``,
-        ``sb3_convection/RBCSmall-v0``).
+        ``sb3_convection/RBCSmall-v0``, ``sb3_convection/DDC-v0``, ``sb3_convection/DDCSmall-v0``).
     :param n_envs: number of environments, stepped as one solver batch.
     :param seed: seed of environment 0 (environment ``i`` gets ``seed + i``).
     :param monitor: wrap in ``VecMonitor``.

@@ -10,7 +10,14 @@ from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecMonitor
 
-from sb3_convection.envs import SMALL_GRID, evaluate_controller, make_convection_vec_env, make_marl_vec_env
+from sb3_convection.envs import (
+    DDC_SMALL_TASK,
+    DDC_TASK,
+    SMALL_GRID,
+    evaluate_controller,
+    make_convection_vec_env,
+    make_marl_vec_env,
+)
 from sb3_convection.envs.controllers import evaluate_multi_agent
 from sb3_convection.envs.vec_env import is_convection_env_id
 from sb3_convection.envs.marl import MULTI_AGENT_DEFAULTS
@@ -20,6 +27,8 @@ from sb3_convection.envs.task import ConvectionTask
 MULTI_AGENT_ENVS: dict[str, dict[str, Any]] = {
     "sb3_convection/RBCMarl-v0": {},  # the paper's task: 96x64, 10 agents, 200 actions
     "sb3_convection/RBCMarlSmall-v0": SMALL_GRID,  # 48x32, 50 actions
+    "sb3_convection/DDCMarl-v0": DDC_TASK,  # the paper's double-diffusive task: 128x512, 8 agents, Nu maximised
+    "sb3_convection/DDCMarlSmall-v0": DDC_SMALL_TASK,  # 32x128, 50 actions
 }
 
 

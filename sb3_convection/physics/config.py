@@ -173,9 +173,10 @@ class DDCConfig:
     ``Nu = H / ly``: 1 for ``"full"``, 0.5 for ``"half"``) or on the depth (conduction 1).
 
     The time scheme: with ``"full"`` on the 128x512 grid the explicit x-viscosity limits the step to about
-    ``1.7e-3``, and ``SchemeConfig(implicit_x=True)`` lifts it (steps about 3 times larger, half the time per
-    time unit); with ``"half"`` the cells are twice as wide and the step is limited by the temperature's
-    advection either way, so the default y-only scheme is the cheaper one there.
+    ``1.7e-3``, and ``SchemeConfig(implicit_x=True)`` lifts it (the README's double-diffusive section has the
+    measured steps and costs); with ``"half"`` the cells are twice as wide and the step is limited by the
+    temperature's advection either way, so the default y-only scheme is the cheaper one there
+    (:func:`~sb3_convection.physics.baseline.case_scheme` chooses accordingly).
 
     :param aspect: width over height, ``lx / ly``.
     :param height_unit: ``"full"`` or ``"half"``: what the length unit ``H`` is (see above).
@@ -350,9 +351,8 @@ class SchemeConfig:
     :param implicit_x: with ``"ab2cn"``, Crank-Nicolson for the x-diffusion too (viscosity and every scalar's
         diffusion), solved per x-Fourier mode (:class:`~sb3_convection.physics.linear_solvers.ImplicitXYDiffusion`).
         It removes the explicit x-diffusion's step limit, which sets the step where the viscosity is large
-        against ``dx^2`` (``Pr = 7`` on fine grids: the double-diffusive case, whose 128x512 flow it lets take
-        steps 3.3 times larger, at 1.7 times the cost per step: half the time per time unit, compiled, on one
-        CPU thread); the stable step then comes from the advection of the temperature. Off by default: RBC at
+        against ``dx^2`` (``Pr = 7`` on fine grids: the double-diffusive case at full height); the stable step
+        then comes from the advection of the temperature, at a higher cost per step. Off by default: RBC at
         the paper's settings is not limited by it, and its results stay those of the y-only scheme.
     """
 

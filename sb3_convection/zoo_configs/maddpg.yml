@@ -68,3 +68,61 @@ sb3_convection/RBCMarlSmall-v0:
   learning_starts: 2000            # 4 episodes
   train_freq: 1
   gradient_steps: 1
+
+# The double-diffusive task of the paper's section 7 (8 agents, Nu maximised): "the same MADDPG framework with
+# GRU-augmented actors", so the paper's values above with CnnGruPolicy. The budget is ours: 36 episodes, what
+# about six hours of one CPU thread allow (5-6 minutes of simulation and about as much of updates per episode)
+sb3_convection/DDCMarl-v0:
+  n_timesteps: 57600               # ours: 36 episodes x 200 actions x 8 agent rows
+  policy: 'CnnGruPolicy'           # section 7
+  n_envs: 1
+  learning_rate: !!float 1e-3
+  batch_size: 32
+  tau: 0.005
+  gamma: 0.99
+  max_grad_norm: 0.75
+  noise_type: 'decaying-normal'
+  noise_std: 0.1
+  noise_std_final: 0.01
+  noise_decay_episodes: 100        # Table 1's schedule: a 36-episode run ends at sigma 0.07
+  zero_mean_coef: 0.1
+  spatial_smoothness_coef: 0.05
+  temporal_smoothness_coef: 0.025
+  energy_coef: 0.1
+  sequence_length: 16
+  burn_in: 4
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  buffer_size: 57600               # ours: the whole run, 7,200 flow steps of ~0.7 MB (about 5 GB)
+  learning_starts: 3200            # ours: 2 episodes of uniform random actions
+  train_freq: 1
+  gradient_steps: 1
+
+# 32x128 grid, 50 actions per episode: for tests and demos (the feed-forward actor, as RBCMarlSmall-v0's)
+sb3_convection/DDCMarlSmall-v0:
+  n_timesteps: 40000               # 100 episodes x 50 actions x 8 agent rows
+  policy: 'CnnPolicy'
+  n_envs: 1
+  learning_rate: !!float 1e-3
+  batch_size: 32
+  tau: 0.005
+  gamma: 0.99
+  max_grad_norm: 0.75
+  noise_type: 'decaying-normal'
+  noise_std: 0.1
+  noise_std_final: 0.01
+  noise_decay_episodes: 30
+  zero_mean_coef: 0.1
+  spatial_smoothness_coef: 0.05
+  temporal_smoothness_coef: 0.025
+  energy_coef: 0.1
+  sequence_length: 16
+  burn_in: 4
+  policy_delay: 2
+  target_policy_noise: 0.2
+  target_noise_clip: 0.5
+  buffer_size: 40000               # the whole run
+  learning_starts: 1600            # 4 episodes
+  train_freq: 1
+  gradient_steps: 1
