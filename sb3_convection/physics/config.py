@@ -69,8 +69,68 @@ class ScalarSpec:
             raise ValueError(f"unknown advection scheme {self.advection!r}: expected 'central' or 'tvd'")
 
 
+class FreeFallUnits:
+    """What a flow config derives from its fields in free-fall units (module docstring), and its dict form.
+
+    The configs (:class:`RBCConfig`, :class:`DDCConfig`) give ``nx``, ``ny``, ``lx``, ``ly``, ``ra``, ``pr``,
+    ``t_bottom`` and ``t_top``, as fields or properties.
+    """
+
+    nx: int
+    ny: int
+    lx: float
+    ly: float
+    ra: float
+    pr: float
+    t_bottom: float
+    t_top: float
+
+    @property
+    def viscosity(self) -> float:
+        """Kinematic viscosity ``sqrt(Pr / Ra)``."""
+        return math.sqrt(self.pr / self.ra)
+
+    @property
+    def kappa(self) -> float:
+        """Thermal diffusivity ``1 / sqrt(Ra Pr)``."""
+        return 1.0 / math.sqrt(self.ra * self.pr)
+
+    @property
+    def dx(self) -> float:
+        return self.lx / self.nx
+
+    @property
+    def dy(self) -> float:
+        return self.ly / self.ny
+
+    @property
+    def delta_t(self) -> float:
+        """Reference temperature difference ``T_H - T_C`` that normalises Nu."""
+        return self.t_bottom - self.t_top
+
+    @property
+    def ra_full_depth(self) -> float:
+        """Rayleigh number on the full depth ``ly`` (``Ra`` scales with length cubed)."""
+        return self.ra * self.ly**3
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"type": type(self).__name__, **dataclasses.asdict(self)}  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Any:
+        data = dict(data)
+        kind = data.pop("type", cls.__name__)
+        if kind != cls.__name__:
+            raise ValueError(f"config of type {kind!r} cannot be read as {cls.__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} keys: {unknown}")
+        return cls(**data)
+
+
 @dataclass(frozen=True)
-class RBCConfig:
+class RBCConfig(FreeFallUnits):
     """Rayleigh-Benard convection in a periodic channel, with the paper's defaults.
 
     :param lx: channel length (periodic direction x).
@@ -101,34 +161,6 @@ class RBCConfig:
             raise ValueError("t_bottom and t_top must differ: the Nusselt number is normalised by their difference")
 
     @property
-    def viscosity(self) -> float:
-        """Kinematic viscosity ``sqrt(Pr / Ra)``."""
-        return math.sqrt(self.pr / self.ra)
-
-    @property
-    def kappa(self) -> float:
-        """Thermal diffusivity ``1 / sqrt(Ra Pr)``."""
-        return 1.0 / math.sqrt(self.ra * self.pr)
-
-    @property
-    def dx(self) -> float:
-        return self.lx / self.nx
-
-    @property
-    def dy(self) -> float:
-        return self.ly / self.ny
-
-    @property
-    def delta_t(self) -> float:
-        """Reference temperature difference ``T_H - T_C`` that normalises Nu."""
-        return self.t_bottom - self.t_top
-
-    @property
-    def ra_full_depth(self) -> float:
-        """Rayleigh number on the full depth ``ly`` (``Ra`` scales with length cubed)."""
-        return self.ra * self.ly**3
-
-    @property
     def scalars(self) -> tuple[ScalarSpec, ...]:
         return (
             ScalarSpec(
@@ -140,16 +172,9 @@ class RBCConfig:
             ),
         )
 
-    def to_dict(self) -> dict[str, Any]:
-        return _config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RBCConfig:
-        return _config_from_dict(cls, data)
-
 
 @dataclass(frozen=True)
-class DDCConfig:
+class DDCConfig(FreeFallUnits):
     """Double-diffusive convection (paper, section 7): temperature and salinity in a tall periodic cavity.
 
     Momentum with the buoyancy ``(T - N_rho S) e_y``, temperature as in RBC (``T_H`` at the bottom, ``T_C`` at
@@ -224,42 +249,14 @@ class DDCConfig:
         return self.aspect * self.ly
 
     @property
-    def viscosity(self) -> float:
-        """Kinematic viscosity ``sqrt(Pr / Ra)``."""
-        return math.sqrt(self.pr / self.ra)
-
-    @property
-    def kappa(self) -> float:
-        """Thermal diffusivity ``1 / sqrt(Ra Pr)``."""
-        return 1.0 / math.sqrt(self.ra * self.pr)
-
-    @property
     def salt_diffusivity(self) -> float:
         """Salinity diffusivity ``D_S = kappa / Le = 1 / (Le sqrt(Ra Pr))``."""
         return self.kappa / self.le
 
     @property
-    def dx(self) -> float:
-        return self.lx / self.nx
-
-    @property
-    def dy(self) -> float:
-        return self.ly / self.ny
-
-    @property
-    def delta_t(self) -> float:
-        """Reference temperature difference ``T_H - T_C`` that normalises Nu."""
-        return self.t_bottom - self.t_top
-
-    @property
     def delta_s(self) -> float:
         """Reference salinity difference ``dS`` that normalises Sh: the unit of the non-dimensional salinity."""
         return 1.0
-
-    @property
-    def ra_full_depth(self) -> float:
-        """Rayleigh number on the full depth ``ly`` (``Ra`` scales with length cubed)."""
-        return self.ra * self.ly**3
 
     @property
     def scalars(self) -> tuple[ScalarSpec, ...]:
@@ -282,34 +279,11 @@ class DDCConfig:
             ),
         )
 
-    def to_dict(self) -> dict[str, Any]:
-        return _config_to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DDCConfig:
-        return _config_from_dict(cls, data)
-
 
 # the configs the solver runs; each has the grid (nx, ny, lx, ly, dx, dy), the diffusivities (viscosity, kappa),
 # the walls' temperatures (t_bottom, t_top, delta_t) and its scalars
 FlowConfig = RBCConfig | DDCConfig
 CONFIG_TYPES: dict[str, type] = {"RBCConfig": RBCConfig, "DDCConfig": DDCConfig}
-
-
-def _config_to_dict(config: FlowConfig) -> dict[str, Any]:
-    return {"type": type(config).__name__, **dataclasses.asdict(config)}
-
-
-def _config_from_dict(cls: type, data: dict[str, Any]) -> Any:
-    data = dict(data)
-    kind = data.pop("type", cls.__name__)
-    if kind != cls.__name__:
-        raise ValueError(f"config of type {kind!r} cannot be read as {cls.__name__}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys: {unknown}")
-    return cls(**data)
 
 
 def config_from_dict(data: dict[str, Any]) -> FlowConfig:
