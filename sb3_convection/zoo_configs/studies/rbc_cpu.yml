@@ -31,6 +31,10 @@ runs:
   # ---------------------------------------------------------------- small grid, 48 x 32
   - {name: maddpg-cnn-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: *small_marl, seeds: [0, 1, 2], episodes: 150}
+  # not the paper's: rewards ten times larger (m = 10 in its eq. 11), so the action losses weigh ten times less
+  # against the critic (the lead of rbc_diagnostics' m10 run); offered to stock TD3 with the same change
+  - {name: maddpg-m10-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
+     params: *small_marl, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-gru-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-stack4-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
@@ -49,6 +53,8 @@ runs:
      params: {<<: *small_single, policy_kwargs: "dict(hidden_size=64, net_arch=dict(pi=[], qf=[256, 256]), share_features_extractor=True)"},
      seeds: [0, 1, 2], episodes: 150}
   - {name: td3-cnn-small, algo: td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
+  - {name: td3-cnn-m10-small, algo: td3, env: sb3_convection/RBCSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
      params: {<<: *small_single, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
   - {name: sac-cnn-small, algo: sac, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_sac, policy: CnnPolicy, policy_kwargs: *flow_cnn}, seeds: [0, 1, 2], episodes: 150}
