@@ -34,7 +34,7 @@ import torch
 from sb3_convection.envs.batch import SALINITY_DIAGNOSTICS
 from sb3_convection.physics import BoussinesqSolver, DDCConfig, FlowState, SimulationDiverged, nusselt, nusselt_depth
 from sb3_convection.physics.baseline import baseline_path, case_scheme, load_baseline, spin_up_ddc
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 ACTION_TIME = 1.5
 AVERAGED_FRACTION = 0.9  # the paper's averages are over the last 90 % of the episode
@@ -121,14 +121,7 @@ def cell(entry: dict | None, digits: int = 2) -> str:
 
 
 def markdown(summary: dict) -> str:
-    lines = [
-        f"Uncontrolled double-diffusive baseline, {summary['grid']}, {summary['episode_time']:g}-unit episodes, "
-        f"averages over the last 90 %, {summary['device_name']} ({summary['device']}), torch {summary['torch']}",
-        "",
-        "| run | Nu (on H) | Nu (depth) | Sh volume | Sh mid-plane | Sh dissipation | sigma_S^2 | half-life: "
-        "first crossing, exponential fit | wall s (with compilation) | diverged |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    rows = []
     for name, run in summary["runs"].items():
         stats = run["statistics"]
         lives = stats["half_life"]
@@ -136,18 +129,45 @@ def markdown(summary: dict) -> str:
             "-" if life is None else f"{life:.0f}" for life in (lives["first_crossing"], lives["exponential_fit"])
         )
         variance = stats["salinity_variance"]
-        lines.append(
-            f"| {name} | {cell(stats['nusselt'])} | {cell(stats['nusselt_depth'])} | {cell(stats['sherwood_volume'])} | "
-            f"{cell(stats['sherwood_midplane'])} | {cell(stats['sherwood_dissipation'])} | "
-            f"{'-' if variance is None else format(variance['mean'], '.4f')} | {crossing}, {fit} | "
-            f"{run['wall_seconds']:.0f} | {run['diverged'] or 'no'} |"
+        rows.append(
+            (
+                name,
+                *(
+                    cell(stats[key])
+                    for key in ("nusselt", "nusselt_depth", "sherwood_volume", "sherwood_midplane", "sherwood_dissipation")
+                ),
+                "-" if variance is None else format(variance["mean"], ".4f"),
+                f"{crossing}, {fit}",
+                f"{run['wall_seconds']:.0f}",
+                run["diverged"] or "no",
+            )
         )
     (nu, nu_std), (sh, sh_std) = PAPER["nusselt"], PAPER["sherwood"]
-    lines.append(
-        f"| paper | {nu} ± {nu_std} | | Sh = {sh} ± {sh_std} (the paper does not say where it takes the flux) | | | "
-        f"{PAPER['salinity_variance']} | {PAPER['half_life']:.0f} | | |"
+    sherwood = f"Sh = {sh} ± {sh_std} (the paper does not say where it takes the flux)"
+    # the paper gives no Nu on the depth, one Sh and no cost: its empty cells
+    rows.append(
+        ("paper", f"{nu} ± {nu_std}", "", sherwood, "", "", PAPER["salinity_variance"], f"{PAPER['half_life']:.0f}", "", "")
     )
-    return "\n".join(lines)
+    header = [
+        "run",
+        "Nu (on H)",
+        "Nu (depth)",
+        "Sh volume",
+        "Sh mid-plane",
+        "Sh dissipation",
+        "sigma_S^2",
+        "half-life: first crossing, exponential fit",
+        "wall s (with compilation)",
+        "diverged",
+    ]
+    return "\n".join(
+        [
+            f"Uncontrolled double-diffusive baseline, {summary['grid']}, {summary['episode_time']:g}-unit episodes, "
+            f"averages over the last 90 %, {summary['device_name']} ({summary['device']}), torch {summary['torch']}",
+            "",
+            *markdown_table(header, rows),
+        ]
+    )
 
 
 def main() -> None:

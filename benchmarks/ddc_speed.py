@@ -37,7 +37,7 @@ from sb3_convection.envs.actuation import WallActuation
 from sb3_convection.physics import BoussinesqSolver, DDCConfig, FlowState, SchemeConfig, SimulationDiverged
 from sb3_convection.physics.baseline import case_scheme, load_baseline
 from sb3_convection.physics.stability import max_amplification
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 EPISODE_TIME = 300.0
 ACTION_TIME = 1.5
@@ -175,34 +175,67 @@ def markdown(summary: dict) -> str:
         f"torch {summary['torch']}, {summary['repeats']} round(s), samples of {sample['default']} (default) and "
         f"{sample['paper']} (paper) time units, scaled to 300",
         "",
-        "| height | configuration | s / episode / env | min / episode / env | speed-up over paper, same B | steps / time unit "
-        "| ms / step | warm-up s | compiled |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
+    speeds = []
     for height, rows in summary["heights"].items():
         configurations = rows["configurations"]
         for name, row in configurations.items():
             cost = row["seconds_per_episode_per_env"]
             paper = configurations[f"paper_{rows['paper_step']}_f64_B{row['batch_size']}"]["seconds_per_episode_per_env"]
-            lines.append(
-                f"| {height} | {name} | {cost:.0f} | {cost / 60:.1f} | {paper / cost:.1f}x | "
-                f"{row['steps_per_time_unit']:.0f} | {row['milliseconds_per_step']:.1f} | {row['warm_up_seconds']:.0f} | "
-                f"{row['compiled']} |"
+            speeds.append(
+                (
+                    height,
+                    name,
+                    f"{cost:.0f}",
+                    f"{cost / 60:.1f}",
+                    f"{paper / cost:.1f}x",
+                    f"{row['steps_per_time_unit']:.0f}",
+                    f"{row['milliseconds_per_step']:.1f}",
+                    f"{row['warm_up_seconds']:.0f}",
+                    row["compiled"],
+                )
             )
-    lines += [
-        "",
-        "| height | paper dt | its stable dt (solver analysis) | max amplification per step at dt = 2e-3 "
-        "| attempt at dt = 2e-3 | explicit viscous limit x / x+y | default scheme: stable dt, planned dt |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    lines += markdown_table(
+        [
+            "height",
+            "configuration",
+            "s / episode / env",
+            "min / episode / env",
+            "speed-up over paper, same B",
+            "steps / time unit",
+            "ms / step",
+            "warm-up s",
+            "compiled",
+        ],
+        speeds,
+    )
+    probes = []
     for height, rows in summary["heights"].items():
         probe = rows["paper_step_probe"]
-        lines.append(
-            f"| {height} | {probe['paper_dt']:.1e} | {probe['paper_stable_dt']:.2e} | "
-            f"{probe['paper_dt_max_amplification_per_step']:.3g} | {probe['paper_dt_attempt']} | "
-            f"{probe['explicit_x_viscous_limit']:.2e} / {probe['explicit_xy_viscous_limit']:.2e} | "
-            f"{probe['default_stable_dt']:.2e}, {probe['default_planned_dt']:.2e} |"
+        probes.append(
+            (
+                height,
+                f"{probe['paper_dt']:.1e}",
+                f"{probe['paper_stable_dt']:.2e}",
+                f"{probe['paper_dt_max_amplification_per_step']:.3g}",
+                probe["paper_dt_attempt"],
+                f"{probe['explicit_x_viscous_limit']:.2e} / {probe['explicit_xy_viscous_limit']:.2e}",
+                f"{probe['default_stable_dt']:.2e}, {probe['default_planned_dt']:.2e}",
+            )
         )
+    lines.append("")
+    lines += markdown_table(
+        [
+            "height",
+            "paper dt",
+            "its stable dt (solver analysis)",
+            "max amplification per step at dt = 2e-3",
+            "attempt at dt = 2e-3",
+            "explicit viscous limit x / x+y",
+            "default scheme: stable dt, planned dt",
+        ],
+        probes,
+    )
     lines += [
         "",
         f"Targets: at most {EPISODE_TARGET_SECONDS / 60:.0f} min per episode per environment at B = 8 on one thread, "

@@ -33,7 +33,7 @@ from sb3_convection.envs import ConvectionVecEnv, RBCEnv
 from sb3_convection.envs.actuation import WallActuation
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.physics import BoussinesqSolver, load_baseline
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 OVERHEAD_TARGET = 0.10
 
@@ -138,17 +138,29 @@ def markdown(results: dict) -> str:
         f"Environment speed, {results['grid']}, {results['machine']}, {results['threads']} thread(s), "
         f"torch {results['torch']}, {results['actions_per_round']} actions x {results['rounds']} rounds per configuration",
         "",
-        "| B | solver (env steps/s) | batched VecEnv | DummyVecEnv | batched / dummy | overhead over solver "
-        "| solver steps / action (solver, VecEnv) |",
-        "|---|---|---|---|---|---|---|",
     ]
-    for row in results["rows"]:
-        rate = row["steps_per_second"]
-        lines.append(
-            f"| {row['batch_size']} | {rate['solver']:.2f} | {rate['batched']:.2f} | {rate['dummy']:.2f} | "
-            f"{row['batched_speedup_over_dummy']:.2f}x | {100 * row['batched_overhead_over_solver']:+.1f} % | "
-            f"{row['solver_steps_per_action']:.1f}, {row['batched_solver_steps_per_action']:.1f} |"
-        )
+    header = [
+        "B",
+        "solver (env steps/s)",
+        "batched VecEnv",
+        "DummyVecEnv",
+        "batched / dummy",
+        "overhead over solver",
+        "solver steps / action (solver, VecEnv)",
+    ]
+    lines += markdown_table(
+        header,
+        (
+            (
+                row["batch_size"],
+                *(f"{row['steps_per_second'][kind]:.2f}" for kind in ("solver", "batched", "dummy")),
+                f"{row['batched_speedup_over_dummy']:.2f}x",
+                f"{100 * row['batched_overhead_over_solver']:+.1f} %",
+                f"{row['solver_steps_per_action']:.1f}, {row['batched_solver_steps_per_action']:.1f}",
+            )
+            for row in results["rows"]
+        ),
+    )
     lines += ["", f"Overhead target: at most {100 * OVERHEAD_TARGET:.0f} %."]
     return "\n".join(lines)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from results_io import save_results
+from results_io import markdown_table, save_results
 from sb3_convection.physics import BoussinesqSolver, RBCConfig, SchemeConfig, SimulationDiverged
 from sb3_convection.physics.initial_conditions import perturbed_conduction_state
 
@@ -60,16 +60,22 @@ def markdown(results: dict) -> str:
         f"Under-resolution check, Ra {RA:g}, Pr {PR:g}, uncontrolled from the perturbed 4-roll conduction state, "
         f"{DURATION:g} time units, float32, {results['threads']} thread(s), torch {results['torch']}",
         "",
-        "| grid | CFL | steps | T min (before any failure) | T max | outcome |",
-        "|---|---|---|---|---|---|",
     ]
+    rows = []
     for row in results["runs"]:
         failure = row["diverged"]
         outcome = "clean" if failure is None else f"{failure['reason']} ({failure['field']}) at t = {failure['time']:.2f}"
-        lines.append(
-            f"| {row['grid']} | {row['cfl']:g} | {row['steps']} | {row['temperature_min']:.4f} | "
-            f"{row['temperature_max']:.4f} | {outcome} |"
+        rows.append(
+            (
+                row["grid"],
+                f"{row['cfl']:g}",
+                row["steps"],
+                f"{row['temperature_min']:.4f}",
+                f"{row['temperature_max']:.4f}",
+                outcome,
+            )
         )
+    lines += markdown_table(["grid", "CFL", "steps", "T min (before any failure)", "T max", "outcome"], rows)
     return "\n".join(lines)
 
 

@@ -29,7 +29,7 @@ from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.config import RBCConfig, SchemeConfig
 from sb3_convection.physics.diagnostics import nusselt
 from sb3_convection.physics.solver import BoussinesqSolver
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 EPISODE_TIME = 300.0
 ACTION_TIME = 1.5
@@ -190,17 +190,26 @@ def main() -> None:
     lines = [
         f"Solver speed, 96x64, {summary['device_name']} ({device}), {summary['threads']} thread(s), torch {torch.__version__}",
         "",
-        "| configuration | s / episode / env | speed-up | steps / time unit | warm-up s | compiled |",
-        "|---|---|---|---|---|---|",
     ]
-    for name, row in results.items():
-        cost = row["seconds_per_episode_per_env"]
-        lines.append(
-            f"| {name} | {cost:.3f} | {paper_cost / cost:.1f}x | {row['steps_per_time_unit']:.1f} | "
-            f"{row['warm_up_seconds']:.1f} | {row['compiled']} |"
-        )
-    lines += ["", "| accuracy (max relative Nu(t) deviation from dt = 0.002) | value |", "|---|---|"]
-    lines += [f"| {name} | {value:.2e} |" for name, value in errors.items()]
+    lines += markdown_table(
+        ["configuration", "s / episode / env", "speed-up", "steps / time unit", "warm-up s", "compiled"],
+        (
+            (
+                name,
+                f"{row['seconds_per_episode_per_env']:.3f}",
+                f"{paper_cost / row['seconds_per_episode_per_env']:.1f}x",
+                f"{row['steps_per_time_unit']:.1f}",
+                f"{row['warm_up_seconds']:.1f}",
+                row["compiled"],
+            )
+            for name, row in results.items()
+        ),
+    )
+    lines.append("")
+    lines += markdown_table(
+        ["accuracy (max relative Nu(t) deviation from dt = 0.002)", "value"],
+        ((name, f"{value:.2e}") for name, value in errors.items()),
+    )
     save_results(args.output, summary, "\n".join(lines))
 
 

@@ -62,7 +62,7 @@ from sb3_convection.physics import (
 from sb3_convection.physics.baseline import load_baseline
 from sb3_convection.physics.initial_conditions import perturbed_conduction_state
 from sb3_convection.physics.solver import CFL_DRIFT, REMAINING_TOLERANCE
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 ACTION_TIME = 1.5
 N_SEGMENTS = 10
@@ -331,24 +331,57 @@ def markdown(summary: dict) -> str:
         f"Solver stability, scheme ab2cn (default limits), float32, {N_ENVS} environments per case (env 0 "
         f"uncontrolled, 1-2 random actions at the cap), {summary['threads']} thread(s), torch {summary['torch']}",
         "",
-        "| Ra | Pr | grid | start | time units | steps / tu | diverged | env | grid-scale share max | "
-        "grid-scale growth max (15 tu) | Nu end | wall mismatch end | wall mismatch mean | T min | T max | overshoot |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    header = [
+        "Ra",
+        "Pr",
+        "grid",
+        "start",
+        "time units",
+        "steps / tu",
+        "diverged",
+        "env",
+        "grid-scale share max",
+        "grid-scale growth max (15 tu)",
+        "Nu end",
+        "wall mismatch end",
+        "wall mismatch mean",
+        "T min",
+        "T max",
+        "overshoot",
+    ]
+    rows = []
     for case in summary["cases"].values():
         for env, figures in enumerate(case["envs"]):
             label = "uncontrolled" if not figures["controlled"] else f"actuated {env}"
-            lines.append(
-                f"| {case['ra']:g} | {case['pr']:g} | {case['nx']}x{case['ny']} | {case['start']} | {case['duration']:g} | "
-                f"{case['steps_per_time_unit']:.1f} | {len(case['divergences'])} | {label} | "
-                f"{figures['grid_scale_share_max']:.1e} | {figures['grid_scale_growth_max']:.2f} | {figures['nu_end']:.5f} | "
-                f"{figures['wall_mismatch_end']:.1e} | {figures['wall_mismatch_mean']:.1e} | {figures['t_min']:.4f} | "
-                f"{figures['t_max']:.4f} | {figures['overshoot']:.1e} |"
+            rows.append(
+                (
+                    f"{case['ra']:g}",
+                    f"{case['pr']:g}",
+                    f"{case['nx']}x{case['ny']}",
+                    case["start"],
+                    f"{case['duration']:g}",
+                    f"{case['steps_per_time_unit']:.1f}",
+                    len(case["divergences"]),
+                    label,
+                    f"{figures['grid_scale_share_max']:.1e}",
+                    f"{figures['grid_scale_growth_max']:.2f}",
+                    f"{figures['nu_end']:.5f}",
+                    f"{figures['wall_mismatch_end']:.1e}",
+                    f"{figures['wall_mismatch_mean']:.1e}",
+                    f"{figures['t_min']:.4f}",
+                    f"{figures['t_max']:.4f}",
+                    f"{figures['overshoot']:.1e}",
+                )
             )
+    lines += markdown_table(header, rows)
     failures = [(key, d) for key, case in summary["cases"].items() for d in case["divergences"]]
     if failures:
-        lines += ["", "| case | env | time | reason | field |", "|---|---|---|---|---|"]
-        lines += [f"| {key} | {d['env']} | {d['time']:.2f} | {d['reason']} | {d['field']} |" for key, d in failures]
+        lines.append("")
+        lines += markdown_table(
+            ["case", "env", "time", "reason", "field"],
+            ((key, d["env"], f"{d['time']:.2f}", d["reason"], d["field"]) for key, d in failures),
+        )
     return "\n".join([*lines, "", cost_table(summary["cost"])])
 
 
@@ -357,17 +390,22 @@ def cost_table(cost: dict) -> str:
         f"Cost at Ra 1e4, 96x64, compiled: medians of {cost['rounds']} samples of {cost['sample_time_units']:g} time units "
         "of random actions at the cap, the configurations in turns",
         "",
-        "| B | limit | s / episode / env | steps / time unit | time ratio | steps ratio |",
-        "|---|---|---|---|---|---|",
     ]
+    rows = []
     for batch, row in cost["by_batch"].items():
         for name in ("former", "default"):
             figures = row[name]
-            ratios = f"{row['time_ratio']:.3f} | {row['steps_ratio']:.3f}" if name == "default" else "1 | 1"
-            lines.append(
-                f"| {batch[1:]} | {name} | {figures['seconds_per_episode_per_env']:.2f} | "
-                f"{figures['steps_per_time_unit']:.1f} | {ratios} |"
+            ratios = (f"{row['time_ratio']:.3f}", f"{row['steps_ratio']:.3f}") if name == "default" else (1, 1)
+            rows.append(
+                (
+                    batch[1:],
+                    name,
+                    f"{figures['seconds_per_episode_per_env']:.2f}",
+                    f"{figures['steps_per_time_unit']:.1f}",
+                    *ratios,
+                )
             )
+    lines += markdown_table(["B", "limit", "s / episode / env", "steps / time unit", "time ratio", "steps ratio"], rows)
     load = ", ".join(f"{value:.1f}" for value in cost["load"])
     lines += ["", f"Load average (1, 5, 15 min) at the start: {load} on {os.cpu_count()} cores"]
     return "\n".join(lines)

@@ -55,7 +55,7 @@ from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.rbc_env import action_space, observation_space
 from sb3_convection.envs.task import ConvectionTask
 from sb3_convection.maddpg import MADDPG
-from results_io import save_results
+from results_io import markdown_table, save_results
 
 POLICIES = ("CnnPolicy", "CnnGruPolicy")
 ALGORITHMS = ("ConvTD3", "MADDPG")
@@ -308,22 +308,28 @@ def time_collection(policy: str, n_envs: int, args: argparse.Namespace) -> dict:
 
 def update_table(rows: list[dict], reference: list[dict] | None) -> list[str]:
     if reference is None:
-        return [
-            "| policy | s / gradient step |",
-            "|---|---|",
-            *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} |" for row in rows),
-        ]
-    return [
-        "| policy | s / gradient step | reference version | speed-up (medians) | speed-up (median of the rounds' ratios) |",
-        "|---|---|---|---|---|",
-        *(
-            f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | {old['seconds_per_gradient_step']:.4f} | "
-            f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x | "
-            f"{old['speed_up_of_current_median_over_rounds']:.2f}x |"
-            for row, old in zip(rows, reference, strict=False)  # the reference lacks the shared-encoder row
-        ),
-        *(f"| {row['policy']} | {row['seconds_per_gradient_step']:.4f} | - | - | - |" for row in rows[len(reference) :]),
+        return markdown_table(
+            ["policy", "s / gradient step"], ((row["policy"], f"{row['seconds_per_gradient_step']:.4f}") for row in rows)
+        )
+    header = [
+        "policy",
+        "s / gradient step",
+        "reference version",
+        "speed-up (medians)",
+        "speed-up (median of the rounds' ratios)",
     ]
+    compared = (
+        (
+            row["policy"],
+            f"{row['seconds_per_gradient_step']:.4f}",
+            f"{old['seconds_per_gradient_step']:.4f}",
+            f"{old['seconds_per_gradient_step'] / row['seconds_per_gradient_step']:.2f}x",
+            f"{old['speed_up_of_current_median_over_rounds']:.2f}x",
+        )
+        for row, old in zip(rows, reference, strict=False)  # the reference lacks the shared-encoder row
+    )
+    new = ((row["policy"], f"{row['seconds_per_gradient_step']:.4f}", "-", "-", "-") for row in rows[len(reference) :])
+    return markdown_table(header, [*compared, *new])
 
 
 def ratio_line(results: dict, algorithm: str) -> str:
@@ -356,11 +362,12 @@ def markdown(results: dict) -> str:
         f"{SHARED_ENCODER} (one encoder for actor and critic, off by default) / CnnPolicy per gradient step: "
         f"{results['ratio_shared_encoder_to_feedforward']:.2f}x of the medians",
         "",
-        "| policy | n_envs | s / env step of collection | networks' share |",
-        "|---|---|---|---|",
-        *(
-            f"| {row['policy']} | {row['n_envs']} | {row['seconds_per_env_step']:.4f} | {100 * row['network_share']:.1f} % |"
-            for row in results["collection"]
+        *markdown_table(
+            ["policy", "n_envs", "s / env step of collection", "networks' share"],
+            (
+                (row["policy"], row["n_envs"], f"{row['seconds_per_env_step']:.4f}", f"{100 * row['network_share']:.1f} %")
+                for row in results["collection"]
+            ),
         ),
         "",
         f"MADDPG (10 agents, shared actor, centralised critic), batch size {results['maddpg_batch_size']} agent blocks",

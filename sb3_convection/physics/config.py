@@ -85,6 +85,19 @@ class FreeFallUnits:
     t_bottom: float
     t_top: float
 
+    # checks that every config's __post_init__ makes, each config calling them in its own order among its own
+    # checks (so that a config with several bad values names the same one first as before)
+    def _check_grid(self) -> None:
+        """At least 4 cells each way, and an even ``ny``: the mid-plane then lies on a cell face (the two salinity
+        layers, the mid-plane flux) and the pressure solve's y-transform splits into halves even and odd about it."""
+        if self.nx < 4 or self.ny < 4 or self.ny % 2:
+            raise ValueError(f"grid must have nx >= 4 and an even ny >= 4, got nx={self.nx}, ny={self.ny}")
+
+    def _check_wall_temperatures(self) -> None:
+        """The walls' temperatures differ (:attr:`delta_t` normalises the Nusselt number)."""
+        if self.t_bottom == self.t_top:
+            raise ValueError("t_bottom and t_top must differ: the Nusselt number is normalised by their difference")
+
     @property
     def viscosity(self) -> float:
         """Kinematic viscosity ``sqrt(Pr / Ra)``."""
@@ -153,12 +166,10 @@ class RBCConfig(FreeFallUnits):
     t_top: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.nx < 4 or self.ny < 4 or self.ny % 2:
-            raise ValueError(f"grid must have nx >= 4 and an even ny >= 4, got nx={self.nx}, ny={self.ny}")
+        self._check_grid()
         if min(self.lx, self.ly, self.ra, self.pr) <= 0:
             raise ValueError("lx, ly, ra and pr must be positive")
-        if self.t_bottom == self.t_top:
-            raise ValueError("t_bottom and t_top must differ: the Nusselt number is normalised by their difference")
+        self._check_wall_temperatures()
 
     @property
     def scalars(self) -> tuple[ScalarSpec, ...]:
@@ -229,14 +240,12 @@ class DDCConfig(FreeFallUnits):
     def __post_init__(self) -> None:
         if self.height_unit not in ("full", "half"):
             raise ValueError(f"unknown height unit {self.height_unit!r}: expected 'full' or 'half'")
-        if self.nx < 4 or self.ny < 4 or self.ny % 2:
-            raise ValueError(f"grid must have nx >= 4 and an even ny >= 4, got nx={self.nx}, ny={self.ny}")
+        self._check_grid()
         if min(self.aspect, self.ra, self.pr, self.le) <= 0:
             raise ValueError("aspect, ra, pr and le must be positive")
         if not math.isfinite(self.n_rho):
             raise ValueError(f"n_rho must be finite, got {self.n_rho}")
-        if self.t_bottom == self.t_top:
-            raise ValueError("t_bottom and t_top must differ: the Nusselt number is normalised by their difference")
+        self._check_wall_temperatures()
 
     @property
     def ly(self) -> float:
