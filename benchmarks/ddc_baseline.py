@@ -23,7 +23,6 @@ physics (the salt interface is under-resolved there).
 from __future__ import annotations
 
 import argparse
-import math
 import platform
 import time
 from pathlib import Path
@@ -32,7 +31,15 @@ import numpy as np
 import torch
 
 from sb3_convection.envs.batch import SALINITY_DIAGNOSTICS
-from sb3_convection.physics import BoussinesqSolver, DDCConfig, FlowState, SimulationDiverged, nusselt, nusselt_depth
+from sb3_convection.physics import (
+    BoussinesqSolver,
+    DDCConfig,
+    FlowState,
+    SimulationDiverged,
+    nusselt,
+    nusselt_depth,
+    variance_half_lives,
+)
 from sb3_convection.physics.baseline import baseline_path, case_scheme, load_baseline, spin_up_ddc
 from results_io import markdown_table, save_results
 
@@ -90,20 +97,6 @@ def uncontrolled_episode(config: DDCConfig, state: FlowState, args: argparse.Nam
     return {"series": series, "diverged": diverged, "wall_seconds": time.perf_counter() - start, "solver_steps": steps}
 
 
-def half_lives(times: np.ndarray, variance: np.ndarray) -> dict[str, float | None]:
-    """The first time the variance halves (interpolated) and ``ln 2 / k`` of an exponential fitted on its log."""
-    half = variance[0] / 2
-    below = np.flatnonzero(variance <= half)
-    crossing = None
-    if len(below):
-        i = below[0]
-        fraction = (variance[i - 1] - half) / (variance[i - 1] - variance[i])
-        crossing = float(times[i - 1] + fraction * (times[i] - times[i - 1]))
-    # log sigma^2(t) = log sigma^2(0) - k t, through the initial value
-    rate = -float(np.sum(times * (np.log(variance) - np.log(variance[0]))) / np.sum(times**2))
-    return {"first_crossing": crossing, "exponential_fit": math.log(2) / rate if rate > 0 else None}
-
-
 def statistics_of(run: dict, episode_time: float) -> dict:
     """Means and standard deviations over the last 90 % of the episode, and the variance's half-lives."""
     series = {key: np.asarray(values) for key, values in run["series"].items()}
@@ -113,7 +106,7 @@ def statistics_of(run: dict, episode_time: float) -> dict:
         for key, values in series.items()
         if key != "time"
     }
-    return {**summary, "half_life": half_lives(series["time"], series["salinity_variance"])}
+    return {**summary, "half_life": variance_half_lives(series["time"], series["salinity_variance"])}
 
 
 def cell(entry: dict | None, digits: int = 2) -> str:

@@ -227,3 +227,41 @@ def test_bad_input_raises_clear_errors(capsys):
     with pytest.raises(SystemExit) as exit_info:
         baseline_module.main(["--le", "50"])
     assert exit_info.value.code == 2 and "--le apply to --flow ddc only" in capsys.readouterr().err
+
+
+class _RowsAtZero:
+    """A multi-agent model that leaves every segment at the mean wall temperature."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros((len(observation), 1), dtype=np.float32), None
+
+
+def test_evaluations_record_the_salinity_statistics_over_the_papers_window():
+    from sb3_convection.envs import ZeroController, evaluate_controller, evaluate_multi_agent
+
+    single = evaluate_controller(small_env(episode_length=10), ZeroController(8), seed=0)["episodes"][0]
+    venv = make_marl_vec_env(1, seed=0, **{**SMALL, "episode_length": 10})
+    multi = evaluate_multi_agent(venv, _RowsAtZero(), seed=0)["episodes"][0]
+    for episode in (single, multi):
+        statistics = episode["salinity_statistics"]
+        variance = np.asarray(episode["salinity_variance"])
+        late = slice(1, None)  # the last 90 %: 9 of the 10 actions
+        assert len(variance) == 10
+        assert statistics["mean"]["salinity_variance"] == pytest.approx(variance[late].mean())
+        assert statistics["std"]["nusselt"] == pytest.approx(np.std(np.asarray(episode["nusselt"])[late]))
+        assert set(statistics["mean"]) == {"nusselt", "nusselt_depth", *SALINITY_DIAGNOSTICS}
+        # the reset's reading is the half-life's reference; 15 time units are far too short to halve it
+        assert 0.2 < statistics["initial"]["salinity_variance"] < 0.26
+        assert statistics["half_life"]["first_crossing"] is None
+    # the zero controller acts alike in both, so the two evaluations see the same flow
+    assert multi["salinity_variance"] == pytest.approx(single["salinity_variance"], rel=1e-5)
+
+
+def test_variance_half_lives():
+    from sb3_convection.physics import variance_half_lives
+
+    times = np.arange(0.0, 300.0, 1.5)
+    lives = variance_half_lives(times, 0.06 * np.exp(-np.log(2) * times / 96.0))
+    assert lives["exponential_fit"] == pytest.approx(96.0, rel=1e-9)
+    assert lives["first_crossing"] == pytest.approx(96.0, rel=1e-3)  # linear interpolation of the exponential
+    assert variance_half_lives(times, np.full_like(times, 0.06)) == {"first_crossing": None, "exponential_fit": None}

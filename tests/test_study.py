@@ -20,7 +20,15 @@ from conftest import SMALL_ID, SMALL_MARL_ID
 from sb3_convection.experiments import study as study_module
 from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from sb3_convection.experiments.episodes import actuation_smoothness, late_mean, read_episodes
-from sb3_convection.experiments.study import Study, TrialSpec, run_trial, trial_checkpoint, trial_folder
+from sb3_convection.experiments.study import (
+    Study,
+    TrialSpec,
+    describe_study,
+    evaluate_controller_run,
+    run_trial,
+    trial_checkpoint,
+    trial_folder,
+)
 from sb3_convection.experiments.study_report import first_crossing, rolling_mean, write_report
 
 QUICK_ENV = {"episode_length": 4, "compile": False}
@@ -260,6 +268,7 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     rows = {row["run"]: row for row in summary["rows"]}
     assert rows["td3-mlp"]["seeds"] == [0] and rows["td3-mlp"]["episodes"] == 48 and rows["td3-mlp"]["grid"] == "48x32"
     assert rows["zero"]["algo"] is None and rows["zero"]["eval_nu_late_median"] == pytest.approx(2.5464, abs=1e-3)
+    assert rows["zero"]["salinity"] is None and "Salinity" not in (output / "summary.md").read_text()
     for key in (
         "eval_nu_late_median",
         "eval_nu_late_min",
@@ -280,6 +289,25 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     }
     assert "td3-mlp" in (output / "summary.md").read_text()
     assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip", "running.json"]
+
+
+def test_the_report_of_a_double_diffusive_study_has_its_salinity_statistics(tmp_path):
+    ddc = {"env": "sb3_convection/DDCSmall-v0", "env_kwargs": {"compile": False}}
+    runs = [{"name": "zero", "controller": "zero", **ddc}, {"name": "pd", "controller": "pd", **ddc}]
+    study = Study.load(write_study(tmp_path / "study.yml", runs, evaluation_length=10))
+    describe_study(study, tmp_path / "out")
+    evaluations = {run.name: evaluate_controller_run(run, tmp_path / "out") for run in study.runs}
+    summary = write_report(tmp_path / "out")
+    rows = {row["run"]: row for row in summary["rows"]}
+    for name, evaluation in evaluations.items():
+        salinity, statistics = rows[name]["salinity"], evaluation["salinity_statistics"]
+        assert salinity["salinity_variance"] == statistics["mean"]["salinity_variance"]  # one trial: its own value
+        assert salinity["nusselt"] == pytest.approx(np.mean(evaluation["nusselt"][1:]))  # the last 9 of 10 actions
+        assert salinity["half_life_fit"] == statistics["half_life"]["exponential_fit"] > 0
+    assert rows["pd"]["salinity"]["nusselt"] != rows["zero"]["salinity"]["nusselt"]
+    text = (tmp_path / "out" / "summary.md").read_text()
+    assert "| zero | " in text.split("Salinity:")[1] and "sigma_S^2" in text
+    assert (tmp_path / "out" / "figures" / "salinity_32x128.png").is_file()
 
 
 # --------------------------------------------------------------------------------------------------

@@ -15,6 +15,9 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_convection.envs.batch import SALINITY_DIAGNOSTICS
+from sb3_convection.physics.diagnostics import variance_half_lives
+
 
 class Predictor(Protocol):
     def predict(
@@ -147,14 +150,16 @@ def evaluate_controller(
     :return: per-episode records (``return``, ``mean_nusselt`` and ``final_nusselt`` in the paper's
         normalisation, ``mean_nusselt_depth``, ``final_rolls``, ``diverged``, ``length``, ``final_temperature``
         (the last observation's temperature channel, ``(ny/2, nx/2)``) and the series
-        ``nusselt``, ``nusselt_depth``, ``local_nusselt``, ``time``, ``actions``, ``rewards``) and the means
-        of the first four over the episodes.
+        ``nusselt``, ``nusselt_depth``, ``local_nusselt``, ``time``, ``actions``, ``rewards``; for a flow with
+        salinity also the series of its readings and ``salinity_statistics``, see :class:`_SalinityRecord`) and
+        the means of the first four over the episodes.
     """
     episodes = []
     for episode in range(n_episodes):
         observation, info = env.reset(seed=None if seed is None else seed + episode)
         state, episode_start = None, np.ones(1, dtype=bool)
         record: dict[str, list] = {key: [] for key in SERIES}
+        salinity = _SalinityRecord(info)
         diverged, done = False, False
         while not done:
             action, state = controller.predict(
@@ -166,10 +171,12 @@ def evaluate_controller(
             diverged = diverged or info["simulation_diverged"]
             for key in ("nusselt", "nusselt_depth", "local_nusselt", "time"):
                 record[key].append(info[key])
+            salinity.append(info)
             record["actions"].append(np.asarray(action, dtype=np.float64))
             record["rewards"].append(reward)
         episode_return = float(np.sum(record["rewards"]))
-        episodes.append(_episode_record(record, episode_return, info["rolls"], diverged, np.asarray(observation)[0]))
+        episode_record = _episode_record(record, episode_return, info["rolls"], diverged, np.asarray(observation)[0])
+        episodes.append({**episode_record, **salinity.summary(record)})
     return _summary(episodes)
 
 
@@ -201,6 +208,7 @@ def evaluate_multi_agent(
         observation = venv.reset()
         state, episode_start = None, np.ones(venv.num_envs, dtype=bool)
         record: dict[str, list] = {key: [] for key in SERIES}
+        salinity = _SalinityRecord(venv.unwrapped.reset_infos[0])  # wrappers keep empty reset infos of their own
         diverged, done = False, False
         while not done:
             action, state = model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
@@ -210,18 +218,62 @@ def evaluate_multi_agent(
             diverged = diverged or infos[0]["simulation_diverged"]
             for key in ("nusselt", "nusselt_depth", "time"):
                 record[key].append(infos[0][key])
+            salinity.append(infos[0])
             record["local_nusselt"].append([info["local_nusselt"] for info in infos])
             record["actions"].append(np.asarray(action, dtype=np.float64).reshape(-1))
             record["rewards"].append(np.asarray(reward, dtype=np.float64))
         agent_returns = np.sum(record["rewards"], axis=0)
         final_temperature = np.asarray(infos[0]["terminal_state"])[0]
         episode_record = _episode_record(record, float(agent_returns.mean()), infos[0]["rolls"], diverged, final_temperature)
-        episodes.append({**episode_record, "agent_returns": agent_returns.tolist()})
+        episodes.append({**episode_record, **salinity.summary(record), "agent_returns": agent_returns.tolist()})
     agent_returns = np.mean([e["agent_returns"] for e in episodes], axis=0).tolist()
     return {**_summary(episodes), "agent_returns": agent_returns}
 
 
 SERIES = ("nusselt", "nusselt_depth", "local_nusselt", "time", "actions", "rewards")
+# the double-diffusive case's statistics are over the last 90 % of an episode, as the paper's (its section 7)
+SALINITY_AVERAGED_FRACTION = 0.9
+
+
+class _SalinityRecord:
+    """The salinity readings of an episode of a flow with salinity (nothing for one without).
+
+    The reset's info gives the readings at ``t = 0``, from which the variance's half-lives are measured.
+
+    :param reset_info: the info of the episode's reset.
+    """
+
+    def __init__(self, reset_info: dict[str, Any]) -> None:
+        self.keys = [key for key in SALINITY_DIAGNOSTICS if key in reset_info]
+        self.initial = {key: float(reset_info[key]) for key in self.keys}
+        self.series: dict[str, list[float]] = {key: [] for key in self.keys}
+
+    def append(self, info: dict[str, Any]) -> None:
+        for key in self.keys:
+            self.series[key].append(float(info[key]))
+
+    def summary(self, record: dict[str, list]) -> dict[str, Any]:
+        """The series, and ``salinity_statistics``: the initial readings, the means and standard deviations of
+        the readings and of both Nusselt numbers over the episode's last :data:`SALINITY_AVERAGED_FRACTION`, and
+        the half-lives of ``salinity_variance`` (:func:`~sb3_convection.physics.diagnostics.variance_half_lives`)."""
+        if not self.keys:
+            return {}
+        times = np.asarray(record["time"], dtype=np.float64)
+        # the steps are equal, so the window is a count of them (a time threshold would fall on a sample)
+        late = slice(len(times) - round(SALINITY_AVERAGED_FRACTION * len(times)), None)
+        values = {key: np.asarray(record[key], dtype=np.float64) for key in ("nusselt", "nusselt_depth")}
+        values.update({key: np.asarray(series) for key, series in self.series.items()})
+        half_life = variance_half_lives(
+            np.concatenate(([0.0], times)), np.concatenate(([self.initial["salinity_variance"]], values["salinity_variance"]))
+        )
+        statistics = {
+            "averaged_fraction": SALINITY_AVERAGED_FRACTION,
+            "initial": self.initial,
+            "mean": {key: float(series[late].mean()) for key, series in values.items()},
+            "std": {key: float(series[late].std()) for key, series in values.items()},
+            "half_life": half_life,
+        }
+        return {**{key: series for key, series in self.series.items()}, "salinity_statistics": statistics}
 
 
 def _episode_record(

@@ -32,8 +32,9 @@ Every trial trains through :func:`~sb3_convection.experiments.training.setup_tra
 set by the budget. It writes, under ``DIR/trials/<run>/seed_<seed>/``: ``episodes.csv`` (one line per
 episode, :data:`~sb3_convection.experiments.episodes.EPISODE_FIELDS`), ``model.zip`` (the final model),
 ``evaluation.json`` (a deterministic episode from the uncontrolled steady state, with its Nu in both
-normalisations, the actions and the final temperature field, and the critic's values against the returns
-that follow, :mod:`~sb3_convection.experiments.value_check`) and ``trial.json`` (what was run, and its
+normalisations, the actions and the final temperature field, the salinity's readings and statistics in the
+double-diffusive case, and the critic's values against the returns that follow,
+:mod:`~sb3_convection.experiments.value_check`) and ``trial.json`` (what was run, and its
 status). A controller run writes ``evaluation.json`` and ``trial.json`` in ``DIR/trials/<run>/``.
 
 ``run`` executes the trials on Ray Tune, one CPU and one torch thread each, on an embedded local Ray
@@ -481,7 +482,8 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
     :param output: the study's folder.
     :param run_name: the run.
     :param name: the controller's name.
-    :param seed: the trial; by default the seed whose evaluation ``nu_late`` is the lowest.
+    :param seed: the trial; by default the seed whose evaluation ``nu_late`` is the best (the lowest, or the highest
+        where the task maximises Nu).
     :param destination: the models folder (default: the package's).
     :return: the model file written.
     """
@@ -499,7 +501,8 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
         trial.seed: json.loads((trial_folder(Path(output), trial) / "evaluation.json").read_text()) for trial in finished
     }
     if seed is None:
-        seed = min(evaluations, key=lambda s: evaluations[s]["nu_late"])
+        best = max if task_of(run.env, run.env_kwargs).objective == "maximise" else min
+        seed = best(evaluations, key=lambda s: evaluations[s]["nu_late"])
     if seed not in evaluations:
         raise ValueError(f"seed {seed} of run {run_name!r} has not finished; finished: {sorted(evaluations)}")
     trial = TrialSpec(run, seed)

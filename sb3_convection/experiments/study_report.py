@@ -114,7 +114,8 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     ``wall_hours_median``, and over the last 50 training episodes (medians over seeds; the episodes-to and
     late-training figures include the trials in progress) ``late_nu_late``,
     ``late_spatial_roughness``, ``late_temporal_jitter``, ``late_a_rms``, and the critic's check (medians over
-    seeds): ``value_q_mean_median``, ``value_return_mean_median``, ``value_relative_bias_median``.
+    seeds): ``value_q_mean_median``, ``value_return_mean_median``, ``value_relative_bias_median``; ``salinity``
+    (:func:`salinity_row`, ``null`` for a flow without salinity).
     """
     task = task_of(run["env"], run["env_kwargs"])
     finished = [trial for trial in trials if trial["evaluation"] is not None]
@@ -148,11 +149,29 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     row["value_q_mean_median"] = float(np.median([check["q_mean"] for check in checks])) if checks else None
     row["value_return_mean_median"] = float(np.median([check["return_mean"] for check in checks])) if checks else None
     row["value_relative_bias_median"] = float(np.median([check["relative_bias"] for check in checks])) if checks else None
+    row["salinity"] = salinity_row(evaluations)
     for key in ("nu_late", "spatial_roughness", "temporal_jitter", "a_rms"):
         values = [
             np.nanmean([r[key] for r in trial["episodes"][-LATE_TRAINING_EPISODES:]]) for trial in trained
         ]  # NaN: not recorded
         row[f"late_{key}"] = float(np.median(values)) if values else None
+    return row
+
+
+def salinity_row(evaluations: list[dict[str, Any]]) -> dict[str, float | None] | None:
+    """Medians over seeds of the evaluations' salinity statistics (``None`` for a flow without salinity).
+
+    Keys: the means over the episode's last 90 % of ``nusselt``, ``nusselt_depth`` and every salinity reading, the
+    standard deviation ``nusselt_std``, and the variance's half-lives ``half_life_crossing`` and ``half_life_fit``
+    (:func:`~sb3_convection.physics.diagnostics.variance_half_lives`; ``None`` where the median seed's never came).
+    """
+    statistics = [value["salinity_statistics"] for value in evaluations if "salinity_statistics" in value]
+    if not statistics:
+        return None
+    row = {key: _median([s["mean"][key] for s in statistics]) for key in statistics[0]["mean"]}
+    row["nusselt_std"] = _median([s["std"]["nusselt"] for s in statistics])
+    row["half_life_crossing"] = _median([s["half_life"]["first_crossing"] for s in statistics])
+    row["half_life_fit"] = _median([s["half_life"]["exponential_fit"] for s in statistics])
     return row
 
 
@@ -177,7 +196,8 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     lines = [
         f"# Study {study['study']}",
         "",
-        "Nu in the paper's normalisation (half-height; conduction 0.5). Evaluation: each final model's deterministic",
+        "Nu in the paper's normalisation (RBC: on the half-height, conduction 0.5; double-diffusive: on the config's",
+        "height unit, the full height by default, conduction 1). Evaluation: each final model's deterministic",
         "episode from the uncontrolled steady state; Nu_late over its last 20 %. Medians over the finished seeds, with",
         "min-max; seeds in progress are listed with the episodes they have done, and count in the training columns only.",
         "Episodes/hours to 2.0 and 1.9: the ten-episode rolling mean of the training episodes' Nu_late (median",
@@ -224,7 +244,35 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
             ]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+        lines += _salinity_table([r for r in rows if r["grid"] == grid and r["salinity"]])
     return "\n".join(lines)
+
+
+def _salinity_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The double-diffusive runs' evaluation statistics over the last 90 % of the episode (none without salinity)."""
+    if not rows:
+        return []
+    lines = [
+        "Salinity: means over the evaluation episode's last 90 % (the paper's window; medians over seeds), Nu ± its",
+        "standard deviation in time; the salinity variance's half-life: its first halving, and an exponential fit.",
+        "",
+        "| run | Nu ± std | Nu_depth | sigma_S^2 | Sh_volume | Sh_midplane | Sh_dissipation | half-life (halving, fit) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        salinity = row["salinity"]
+        cells = [
+            row["run"],
+            f"{_format(salinity['nusselt'], 2)} ± {_format(salinity['nusselt_std'], 2)}",
+            _format(salinity["nusselt_depth"], 2),
+            _format(salinity["salinity_variance"], 4),
+            _format(salinity["sherwood_volume"], 1),
+            _format(salinity["sherwood_midplane"], 1),
+            _format(salinity["sherwood_dissipation"], 1),
+            f"{_format(salinity['half_life_crossing'], 1)}, {_format(salinity['half_life_fit'], 1)}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def plot_training(runs: list[dict[str, Any]], controllers: dict[str, float], path: Path, title: str) -> None:
@@ -256,18 +304,16 @@ def plot_training(runs: list[dict[str, Any]], controllers: dict[str, float], pat
     plt.close(figure)
 
 
-def plot_evaluations(entries: list[tuple[str, dict[str, Any]]], path: Path, title: str) -> None:
-    """Nu(t) of each run's median-seed evaluation episode and of the controllers."""
+def plot_evaluations(
+    entries: list[tuple[str, dict[str, Any]]], path: Path, title: str, key: str = "nusselt", label: str = "Nu"
+) -> None:
+    """A series (Nu(t) by default) of each run's median-seed evaluation episode and of the controllers."""
     figure, axis = plt.subplots(figsize=(8, 4.2))
     for index, (name, evaluation) in enumerate(entries):
-        axis.plot(
-            evaluation["time"],
-            evaluation["nusselt"],
-            color=f"C{index % 10}",
-            label=f"{name}: Nu_late {evaluation['nu_late']:.3f}",
-        )
+        legend = f"{name}: Nu_late {evaluation['nu_late']:.3f}" if key == "nusselt" else name
+        axis.plot(evaluation["time"], evaluation[key], color=f"C{index % 10}", label=legend)
     axis.set_xlabel("time (free-fall units)")
-    axis.set_ylabel("Nu")
+    axis.set_ylabel(label)
     axis.set_title(title)
     axis.legend(fontsize=7)
     axis.grid(alpha=0.3)
@@ -318,6 +364,10 @@ def write_report(output: Path) -> dict[str, Any]:
         if not evaluations:
             continue
         plot_evaluations(evaluations, figures / f"evaluation_{grid}.png", title + ": evaluation episodes (median seed)")
+        if all("salinity_variance" in e for _, e in evaluations):
+            plot_evaluations(
+                evaluations, figures / f"salinity_{grid}.png", title + ": salinity variance", "salinity_variance", "sigma_S^2"
+            )
         task = task_of(in_grid[0][0]["run"]["env"], in_grid[0][0]["run"]["env_kwargs"])
         actuation = [
             (

@@ -13,6 +13,7 @@ from sb3_convection.physics.diagnostics import (
     nusselt_volume,
     roll_count,
     scalar_variance,
+    variance_half_lives,
     sherwood_dissipation,
     sherwood_midplane,
     sherwood_volume,
@@ -51,4 +52,5 @@ __all__ = [
     "sherwood_midplane",
     "sherwood_volume",
     "two_layer_salinity",
+    "variance_half_lives",
 ]

@@ -25,7 +25,8 @@ layers (``config.delta_s``), ``<.>`` the volume average and ``J_S = v S - D_S dS
   walls no salt enters, so this is not a flux: the variance decays as ``d sigma_S^2/dt = -2 D_S <|grad S|^2>``
   (the advection conserves it in the equations; the TVD scheme's numerical diffusion adds to the decay of the
   discrete variance), and ``Sh_diss`` is that decay rate in units of ``2 D_S dS^2 / H^2``;
-* :func:`scalar_variance`: ``sigma_S^2 = <(S - <S>)^2>``, the variance of ``S`` over the domain.
+* :func:`scalar_variance`: ``sigma_S^2 = <(S - <S>)^2>``, the variance of ``S`` over the domain, and
+  :func:`variance_half_lives`, the half-lives of a series of it (the paper's mixing time).
 
 The paper's ``Sh = m_S H / (D_S dS)`` names the salt flux ``m_S`` but not where it is taken; with no-flux
 walls the flux is zero at the walls, and ``Sh_vol`` and ``Sh_mid`` are its two interior readings (the
@@ -36,6 +37,8 @@ transports.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -249,3 +252,27 @@ def scalar_variance(state: FlowState, config: FlowConfig, name: str = "S") -> Te
     index, _ = _scalar(config, name)
     field = state.scalars[:, index]
     return (field - field.mean(dim=(-2, -1), keepdim=True)).square().mean(dim=(-2, -1))
+
+
+def variance_half_lives(times: np.ndarray, variance: np.ndarray) -> dict[str, float | None]:
+    """Two half-lives of a decaying variance series (``sigma_S^2`` of an episode, its first value at ``t = 0``).
+
+    * ``first_crossing``: the first time the series is at most half its first value, linearly interpolated
+      between samples (``None`` if it never gets there);
+    * ``exponential_fit``: ``ln 2 / k`` of ``sigma^2(t) = sigma^2(0) exp(-k t)`` fitted to ``log sigma^2`` by least
+      squares through the first value (``None`` if the fit does not decay).
+
+    :param times: ``(T,)`` increasing times, ``times[0]`` the reference.
+    :param variance: ``(T,)`` positive variances at those times.
+    """
+    times, variance = np.asarray(times, dtype=np.float64), np.asarray(variance, dtype=np.float64)
+    times = times - times[0]
+    half = variance[0] / 2
+    below = np.flatnonzero(variance <= half)
+    crossing = None
+    if len(below):
+        i = below[0]
+        fraction = (variance[i - 1] - half) / (variance[i - 1] - variance[i])
+        crossing = float(times[i - 1] + fraction * (times[i] - times[i - 1]))
+    rate = -float(np.sum(times * (np.log(variance) - np.log(variance[0]))) / np.sum(times**2))
+    return {"first_crossing": crossing, "exponential_fit": math.log(2) / rate if rate > 0 else None}
