@@ -30,8 +30,9 @@ Recorded per environment, every step (through the solver's own flow measures) or
 * steps per time unit.
 
 Cost: at Ra = 1e4 on 96x64, compiled, B = 1 and 8, the default against the former limit (the smaller of
-the Courant step at 1.25 and the x-Fourier step at 0.2, kept while within 10 %), configurations taking
-turns sample by sample (15 time units of random actions each), medians.
+the Courant step at 1.25 and the x-Fourier step at 0.2, kept while within 10 %, from the maximum speeds, with
+no bounds guard: :class:`FormerLimit`), configurations taking turns sample by sample (15 time units of random
+actions each), medians.
 """
 
 from __future__ import annotations
@@ -111,7 +112,19 @@ class InstrumentedSolver(BoussinesqSolver):
 
 
 class FormerLimit(BoussinesqSolver):
-    """The step limit this benchmark's default replaced: Courant target and x-Fourier cap 0.2, taken apart."""
+    """The solver before the coupled limit and the bounds guard: the Courant target and the x-Fourier cap 0.2,
+    taken apart, from the maximum speeds alone.
+
+    Its per-step measures are the former ones too (the maximum speeds, no binned cell velocities, no scalar
+    extent), so that the comparison holds the whole cost of the default's stability limit and guard.
+    """
+
+    def _flow_measures(self, u: torch.Tensor, v: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        speed = torch.stack((u.abs().amax(dim=(-2, -1)), v.abs().amax(dim=(-2, -1))), dim=-1)
+        unused_stable_dt = torch.full((len(u),), math.inf, dtype=torch.float64, device=u.device)
+        # an extent from +inf down to -inf lies within any bounds: no guard
+        inside = torch.tensor([math.inf, -math.inf], dtype=s.dtype, device=s.device).expand(len(s), s.shape[1], 2)
+        return speed, unused_stable_dt, inside
 
     def step_limits(self, max_velocity: torch.Tensor, stable_dt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         cfg = self.config

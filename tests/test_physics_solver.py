@@ -188,7 +188,11 @@ def test_inductor_notes_are_silenced_only_inside_the_compiled_step(small_config)
     import warnings
 
     solver = BoussinesqSolver(small_config, 1, compile=True, state=load_baseline(small_config))
-    solver.advance(0.5)
-    assert solver.compiled
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        solver.advance(0.5)  # compiles both graphs
+        solver.advance(0.5)  # runs them, unsilenced
+    assert not any("complex operators" in str(warning.message) for warning in caught)
+    assert solver.compiled and len(solver._compiled_specialisations) == 2
     assert not any("complex operators" in str(getattr(entry[1], "pattern", entry[1])) for entry in warnings.filters)
     assert logging.getLogger("torch._inductor.ir").filters == []

@@ -179,6 +179,7 @@ class BoussinesqSolver:
         # the maximum principle bounds a scalar whose walls add no heat: Dirichlet or no-flux at both walls
         self._bounded_scalars = [all(w.kind == "dirichlet" or w.value == 0 for w in (s.bottom, s.top)) for s in specs]
         self.compiled = compile
+        self._compiled_specialisations: set[tuple] = set()  # see _call_compiled
         self._build_step_functions()
         self.reset(state)
 
@@ -781,8 +782,15 @@ class BoussinesqSolver:
         try:
             if not self.compiled:
                 return function(*args)
-            with _inductor_notes_silenced():
+            # inductor writes its notes while it compiles: at the first call of each graph, which the function and
+            # its flags select. The silencing stays off the other calls, where it cost a tenth of a step at B = 1.
+            specialisation = (function.__name__, *(arg for arg in args if isinstance(arg, bool)))
+            if specialisation in self._compiled_specialisations:
                 return function(*args)
+            with _inductor_notes_silenced():
+                result = function(*args)
+            self._compiled_specialisations.add(specialisation)
+            return result
         except Exception as error:  # torch.compile fails in backend-specific ways (no C++ compiler, ...)
             if not self.compiled:
                 raise
