@@ -18,6 +18,7 @@ from stable_baselines3 import TD3
 from conftest import SMALL_ID, SMALL_MARL_ID
 
 from sb3_convection.experiments import study as study_module
+from sb3_convection.experiments.config import shipped_config
 from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from sb3_convection.experiments.episodes import actuation_smoothness, late_mean, read_episodes
 from sb3_convection.experiments.study import (
@@ -85,7 +86,7 @@ def test_a_study_reads_its_runs_and_names_unknown_ones(tmp_path):
     assert TrialSpec.from_dict(study.trials()[1].to_dict()) == study.trials()[1]
 
 
-@pytest.mark.parametrize("name", ["rbc_cpu.yml", "rbc_paper.yml", "rbc_sensitivity.yml"])
+@pytest.mark.parametrize("name", sorted(path.name for path in shipped_config("studies").glob("*.yml")))
 def test_the_shipped_studies_load(name):
     study = Study.load(name)  # found among the shipped studies; every run's config section is validated
     assert study.trials()
