@@ -311,6 +311,19 @@ def test_the_report_of_a_double_diffusive_study_has_its_salinity_statistics(tmp_
     assert (tmp_path / "out" / "figures" / "salinity_32x128.png").is_file()
 
 
+def test_a_controller_run_evaluates_on_one_thread_and_restores_the_drivers(tmp_path, monkeypatch):
+    threads_seen = []
+    monkeypatch.setattr(study_module, "evaluate_model", lambda *args: threads_seen.append(torch.get_num_threads()) or {})
+    run = Study.load(write_study(tmp_path / "study.yml", [{"name": "zero", "controller": "zero", "env": SMALL_ID}])).runs[0]
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        evaluate_controller_run(run, tmp_path / "out")
+        assert threads_seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 # --------------------------------------------------------------------------------------------------
 # the critic's values against the returns, and shipped controllers
 def test_discounted_returns_follow_the_recursion():

@@ -454,10 +454,16 @@ def evaluate_model(model: Any, run: RunSpec, hyperparams: dict[str, Any] | None 
 
 
 def evaluate_controller_run(run: RunSpec, output: Path) -> dict[str, Any]:
-    """Evaluate a controller run and write its files."""
+    """Evaluate a controller run, on one torch thread as a trial is, and write its files."""
     n_segments = task_of(run.env, run.env_kwargs).n_segments
     controller = ZeroController(n_segments) if run.controller == "zero" else PDController(n_segments)
-    evaluation = evaluate_model(controller, run)
+    # The driver runs beside the trials, one per core: its default thread count would take their cores.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        evaluation = evaluate_model(controller, run)
+    finally:
+        torch.set_num_threads(threads)
     folder = Path(output) / "trials" / run.name
     folder.mkdir(parents=True, exist_ok=True)
     _write_json(folder / "evaluation.json", evaluation)

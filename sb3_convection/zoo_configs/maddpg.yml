@@ -71,9 +71,9 @@ sb3_convection/RBCMarlSmall-v0:
 
 # The double-diffusive task of the paper's section 7 (8 agents, Nu maximised): "the same MADDPG framework with
 # GRU-augmented actors", so the paper's values above with CnnGruPolicy. The budget is ours: 36 episodes. On one
-# CPU thread of a loaded 2-core machine an episode took 19 minutes of simulation and, once learning, as much
-# again of updates (5.7 s per gradient step): 36 episodes are most of a day there, a GPU run's budget
-# (zoo_configs/studies/ddc_cpu.yml trains 16 on a CPU)
+# CPU thread an episode takes 6.5 minutes of simulation and, once learning, 16 more of updates (4.9 s per
+# gradient step): 36 episodes are most of a day there, a GPU run's budget (zoo_configs/studies/ddc_cpu.yml
+# trains CnnPolicy, 0.46 s per gradient step, for 12 episodes on a CPU)
 sb3_convection/DDCMarl-v0:
   n_timesteps: 57600               # ours: 36 episodes x 200 actions x 8 agent rows
   policy: 'CnnGruPolicy'           # section 7
