@@ -5,9 +5,12 @@ uncontrolled steady state with a one-wavelength wall pattern ``a_j = 0.75 sin(2 
 largest the amplitude cap allows) for ``--force`` actions, then hands over to the zero controller, the PD
 controller or a weaker one-wavelength pattern for the rest of a 200-action episode, all environments of one
 batch. It prints and saves the roll count and Nu (paper normalisation) after the forcing and over the last
-20 % of the episode, beside the uncontrolled flow and PD from the start.
+20 % of the episode, beside the uncontrolled flow and PD from the start, and each case's return from the
+start of the episode under the paper's reward ``n_shift - Nu`` (eq. 11, m = 1), undiscounted and discounted
+with the paper's ``gamma = 0.99``: what a critic with that discount weighs a coalescence against, since the
+forcing raises Nu before the two rolls lower it.
 
-    python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 60] [--actions 200]
+    python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 30 60] [--actions 200] [--gamma 0.99]
 """
 
 from __future__ import annotations
@@ -21,75 +24,112 @@ import numpy as np
 import torch
 
 import sb3_convection  # noqa: F401  (registers the environments)
-from results_io import save_results
+from results_io import markdown_table, save_results
 from sb3_convection.envs import PDController, SinusoidalController, ZeroController, make_convection_vec_env
+from sb3_convection.envs.task import ConvectionTask
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--nx", type=int, default=96)
 parser.add_argument("--ny", type=int, default=64)
-parser.add_argument("--force", type=int, default=60, help="actions of one-wavelength forcing at the cap")
+parser.add_argument("--force", type=int, nargs="+", default=[30, 60], help="actions of one-wavelength forcing at the cap")
 parser.add_argument("--actions", type=int, default=200, help="actions per episode")
+parser.add_argument("--gamma", type=float, default=0.99, help="discount of the returns")
 parser.add_argument("--threads", type=int, default=1)
 args = parser.parse_args()
 torch.set_num_threads(args.threads)
 
 N = 10
 forcing = SinusoidalController(N, wavenumber=1, amplitude=0.75)
-# (name, controller during the forcing phase or None for none, controller afterwards)
-CASES = [
-    ("uncontrolled", None, ZeroController(N)),
-    ("PD from the start", None, PDController(N)),
-    ("forced, then zero", forcing, ZeroController(N)),
-    ("forced, then PD", forcing, PDController(N)),
-    ("forced, then k=1 at 0.2", forcing, SinusoidalController(N, 1, 0.2)),
-    ("forced, then k=1 at 0.4", forcing, SinusoidalController(N, 1, 0.4)),
+HANDOVERS = [
+    ("zero", ZeroController(N)),
+    ("PD", PDController(N)),
+    ("k=1 at 0.2", SinusoidalController(N, 1, 0.2)),
+    ("k=1 at 0.4", SinusoidalController(N, 1, 0.4)),
+]
+# (name, actions of forcing, controller afterwards)
+CASES = [("uncontrolled", 0, ZeroController(N)), ("PD from the start", 0, PDController(N))] + [
+    (f"forced {length}, then {name}", length, after) for length in args.force for name, after in HANDOVERS
 ]
 env = make_convection_vec_env(
     "sb3_convection/RBC-v0", len(CASES), seed=0, nx=args.nx, ny=args.ny, episode_length=args.actions, compile=True
 )
 observations = env.reset()
 nusselt = np.zeros((args.actions, len(CASES)))
+rewards = np.zeros((args.actions, len(CASES)))
 rolls = np.zeros((args.actions, len(CASES)), dtype=int)
 start = time.perf_counter()
 for step in range(args.actions):
     actions = []
-    for (_, forced, after), observation in zip(CASES, observations, strict=True):
-        controller = forced if forced is not None and step < args.force else after
+    for (_, forced_actions, after), observation in zip(CASES, observations, strict=True):
+        controller = forcing if step < forced_actions else after
         actions.append(controller.predict(observation)[0])
-    observations, _, _, infos = env.step(np.stack(actions))
+    observations, rewards[step], _, infos = env.step(np.stack(actions))
     nusselt[step] = [info["nusselt"] for info in infos]
     rolls[step] = [info["rolls"] for info in infos]
 seconds = time.perf_counter() - start
 late = max(1, round(0.2 * args.actions))
+discounts = args.gamma ** np.arange(args.actions)
 rows = [
     {
         "case": name,
-        "rolls_after_forcing": int(rolls[args.force - 1, index]),
+        "force_actions": forced_actions,
+        "rolls_after_forcing": int(rolls[max(forced_actions, 1) - 1, index]),
         "rolls_final": int(rolls[-1, index]),
         "nu_avg": float(nusselt[:, index].mean()),
         "nu_late": float(nusselt[-late:, index].mean()),
         "nu_min": float(nusselt[:, index].min()),
+        "return": float(rewards[:, index].sum()),
+        "discounted_return": float(discounts @ rewards[:, index]),
     }
-    for index, (name, _, _) in enumerate(CASES)
+    for index, (name, forced_actions, _) in enumerate(CASES)
 ]
+# The Nu that, held from the end of a case's forcing on, would give PD's discounted return: how good a
+# two-roll controller must be for the coalescence to pay within the episode.
+pd_return = rows[1]["discounted_return"]
+for index, (row, (_, forced_actions, _)) in enumerate(zip(rows, CASES, strict=True)):
+    if forced_actions:
+        forcing_return = discounts[:forced_actions] @ rewards[:forced_actions, index]
+        reward_needed = (pd_return - forcing_return) / discounts[forced_actions:].sum()
+        row["break_even_nu"] = float(ConvectionTask().n_shift - reward_needed)
 results = {
     "benchmark": "coalescence",
     "grid": f"{args.nx}x{args.ny}",
     "force_actions": args.force,
     "actions": args.actions,
+    "gamma": args.gamma,
     "seconds": seconds,
     "threads": torch.get_num_threads(),
     "machine": platform.processor() or platform.machine(),
     "rows": rows,
 }
-header = "| case | rolls after forcing | final rolls | Nu_avg | Nu_late (last 20 %) | min Nu |\n|---|---|---|---|---|---|\n"
-table = header + "".join(
-    f"| {r['case']} | {r['rolls_after_forcing']} | {r['rolls_final']} | "
-    f"{r['nu_avg']:.4f} | {r['nu_late']:.4f} | {r['nu_min']:.4f} |\n"
+header = [
+    "case",
+    "rolls after forcing",
+    "final rolls",
+    "Nu_avg",
+    "Nu_late (last 20 %)",
+    "min Nu",
+    "return",
+    f"return, gamma {args.gamma}",
+    "Nu to hold after the forcing for PD's discounted return",
+]
+cells = [
+    [
+        r["case"],
+        r["rolls_after_forcing"],
+        r["rolls_final"],
+        f"{r['nu_avg']:.4f}",
+        f"{r['nu_late']:.4f}",
+        f"{r['nu_min']:.4f}",
+        f"{r['return']:.2f}",
+        f"{r['discounted_return']:.2f}",
+        f"{r['break_even_nu']:.3f}" if "break_even_nu" in r else "-",
+    ]
     for r in rows
-)
+]
+table = "\n".join(markdown_table(header, cells))
 title = (
-    f"Coalescence on the {args.nx}x{args.ny} grid: {args.force} actions of one-wavelength forcing at the cap, "
-    f"then another controller; {args.actions} actions in all"
+    f"Coalescence on the {args.nx}x{args.ny} grid: {' or '.join(map(str, args.force))} actions of one-wavelength "
+    f"forcing at the cap, then another controller; {args.actions} actions in all, one thread"
 )
 save_results(Path(__file__).parent / "results" / f"coalescence_{args.nx}x{args.ny}.json", results, f"# {title}\n\n{table}")
