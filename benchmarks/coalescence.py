@@ -7,8 +7,10 @@ controller or a weaker one-wavelength pattern for the rest of a 200-action episo
 batch. It prints and saves the roll count and Nu (paper normalisation) after the forcing and over the last
 20 % of the episode, beside the uncontrolled flow and PD from the start, and each case's return from the
 start of the episode under the paper's reward ``n_shift - Nu`` (eq. 11, m = 1), undiscounted and discounted
-with the paper's ``gamma = 0.99``: what a critic with that discount weighs a coalescence against, since the
-forcing raises Nu before the two rolls lower it.
+with the paper's ``gamma = 0.99``, and its discounted value: the discounted return with the last 20 %'s mean
+reward continued past the episode's end, as a critic bootstrapped at the time limit sees it. A coalescence
+costs Nu while the forcing lasts before the two rolls lower it; the last column gives the Nu the flow would
+have to be held at from the end of the forcing on for its value to equal PD's.
 
     python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 30 60] [--actions 200] [--gamma 0.99]
 """
@@ -83,13 +85,18 @@ rows = [
     }
     for index, (name, forced_actions, _) in enumerate(CASES)
 ]
-# The Nu that, held from the end of a case's forcing on, would give PD's discounted return: how good a
-# two-roll controller must be for the coalescence to pay within the episode.
-pd_return = rows[1]["discounted_return"]
+# SB3's buffers bootstrap at a time limit, so the critic values the flow past the episode's end: here its
+# steady part, the last 20 %'s mean reward, continued with the remaining discount weight.
+beyond_episode = args.gamma**args.actions / (1 - args.gamma) if args.gamma < 1 else 0.0
+for index, row in enumerate(rows):
+    row["discounted_value"] = row["discounted_return"] + beyond_episode * float(rewards[-late:, index].mean())
+# The Nu that, held from the end of a case's forcing on, gives PD's value: how good a two-roll controller
+# must be for the coalescence to pay.
+pd_value = rows[1]["discounted_value"]
 for index, (row, (_, forced_actions, _)) in enumerate(zip(rows, CASES, strict=True)):
     if forced_actions:
         forcing_return = discounts[:forced_actions] @ rewards[:forced_actions, index]
-        reward_needed = (pd_return - forcing_return) / discounts[forced_actions:].sum()
+        reward_needed = (pd_value - forcing_return) / (discounts[forced_actions:].sum() + beyond_episode)
         row["break_even_nu"] = float(ConvectionTask().n_shift - reward_needed)
 results = {
     "benchmark": "coalescence",
@@ -111,7 +118,8 @@ header = [
     "min Nu",
     "return",
     f"return, gamma {args.gamma}",
-    "Nu to hold after the forcing for PD's discounted return",
+    f"value, gamma {args.gamma}",
+    "Nu to hold after the forcing for PD's value",
 ]
 cells = [
     [
@@ -123,6 +131,7 @@ cells = [
         f"{r['nu_min']:.4f}",
         f"{r['return']:.2f}",
         f"{r['discounted_return']:.2f}",
+        f"{r['discounted_value']:.2f}",
         f"{r['break_even_nu']:.3f}" if "break_even_nu" in r else "-",
     ]
     for r in rows
