@@ -13,6 +13,10 @@ costs Nu while the forcing lasts before the two rolls lower it; the last column 
 have to be held at from the end of the forcing on for its value to equal PD's.
 
     python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 30 60] [--actions 200] [--gamma 0.99]
+                                     [--save-state PATH]
+
+``--save-state`` writes the final two-roll state of the longest forcing followed by zero actuation, a flow
+state file that the environments' ``baseline`` keyword starts episodes from.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ parser.add_argument("--ny", type=int, default=64)
 parser.add_argument("--force", type=int, nargs="+", default=[30, 60], help="actions of one-wavelength forcing at the cap")
 parser.add_argument("--actions", type=int, default=200, help="actions per episode")
 parser.add_argument("--gamma", type=float, default=0.99, help="discount of the returns")
+parser.add_argument("--save-state", type=Path, help="where to write the final state of the longest forcing, then zero")
 parser.add_argument("--threads", type=int, default=1)
 args = parser.parse_args()
 torch.set_num_threads(args.threads)
@@ -52,8 +57,9 @@ HANDOVERS = [
 CASES = [("uncontrolled", 0, ZeroController(N)), ("PD from the start", 0, PDController(N))] + [
     (f"forced {length}, then {name}", length, after) for length in args.force for name, after in HANDOVERS
 ]
+# one action more than is run, so that no flow is reset by its time limit and the final states stay readable
 env = make_convection_vec_env(
-    "sb3_convection/RBC-v0", len(CASES), seed=0, nx=args.nx, ny=args.ny, episode_length=args.actions, compile=True
+    "sb3_convection/RBC-v0", len(CASES), seed=0, nx=args.nx, ny=args.ny, episode_length=args.actions + 1, compile=True
 )
 observations = env.reset()
 nusselt = np.zeros((args.actions, len(CASES)))
@@ -142,3 +148,8 @@ title = (
     f"forcing at the cap, then another controller; {args.actions} actions in all, one thread"
 )
 save_results(Path(__file__).parent / "results" / f"coalescence_{args.nx}x{args.ny}.json", results, f"# {title}\n\n{table}")
+if args.save_state is not None:
+    two_rolls = [name for name, _, _ in CASES].index(f"forced {max(args.force)}, then zero")
+    args.save_state.parent.mkdir(parents=True, exist_ok=True)
+    env.batch.flow_state(two_rolls).save(args.save_state, env.config)
+    print(f"the final state of '{CASES[two_rolls][0]}' ({rows[two_rolls]['rolls_final']} rolls) is in {args.save_state}")

@@ -183,6 +183,22 @@ def test_resetting_one_environment_leaves_the_others(small_config):
     torch.testing.assert_close(batch.state.scalars[1:], fresh.state.scalars, rtol=0, atol=1e-12)
 
 
+def test_a_state_taken_in_the_middle_of_a_run_restarts_a_float32_batch(small_config):
+    # a saved mid-run state carries its Adams-Bashforth history, whose float64 step must stay float64
+    running = BoussinesqSolver(small_config, 1, state=load_baseline(small_config))
+    running.advance(1.5)
+    assert running.state.previous_dt.dtype == torch.float64
+    batch = BoussinesqSolver(small_config, 2, state=load_baseline(small_config))
+    batch.reset_envs([1], running.state)
+    assert batch.state.previous_dt.dtype == torch.float64 and batch.state.u.dtype == torch.float32
+    assert torch.equal(batch.state.scalars[1], running.state.scalars[0])
+    restarted = BoussinesqSolver(small_config, 1, state=running.state.to(dtype=torch.float64))
+    assert restarted.state.previous_dt.dtype == torch.float64
+    batch.advance(1.5)
+    running.advance(1.5)
+    torch.testing.assert_close(batch.state.scalars[1:], running.state.scalars, rtol=0, atol=1e-6)
+
+
 def test_inductor_notes_are_silenced_only_inside_the_compiled_step(small_config):
     import logging
     import warnings

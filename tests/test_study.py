@@ -17,6 +17,7 @@ from stable_baselines3 import TD3
 
 from conftest import SMALL_ID, SMALL_MARL_ID
 
+from sb3_convection.envs import make_convection_vec_env
 from sb3_convection.experiments import study as study_module
 from sb3_convection.experiments.config import shipped_config
 from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
@@ -221,10 +222,15 @@ def study_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "sb3_convection.study", *args]
 
 
-def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(tmp_path):
+def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(tmp_path, monkeypatch):
     pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
+    # the trial starts from a state file named relative to the directory the study is run from
+    monkeypatch.chdir(tmp_path)
+    start = make_convection_vec_env(SMALL_ID, 1, compile=False)
+    start.reset()
+    start.batch.flow_state(0).save(tmp_path / "start.pt", start.config)
     runs = [
-        td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6}),
+        td3_run(episodes=48, env_kwargs={**QUICK_ENV, "episode_length": 6, "baseline": "start.pt"}),
         {"name": "zero", "controller": "zero", "env": SMALL_ID, "env_kwargs": {"compile": False}},
     ]
     path = write_study(tmp_path / "study.yml", runs, checkpoint_every=8)

@@ -16,8 +16,8 @@ one of them, e.g. ``rbc_cpu.yml``)::
         env: sb3_convection/RBCMarlSmall-v0
         config: maddpg.yml              # a path (relative to the study file) or a shipped config (default <algo>.yml)
         params: {noise_decay_episodes: 100}   # as -params: keys over the config section's
-        env_kwargs: {episode_length: 200}     # as --env-kwargs
-        seeds: [0, 1, 2]
+        env_kwargs: {episode_length: 200}     # as --env-kwargs; a path in them (a `baseline` state file)
+        seeds: [0, 1, 2]                      # is relative to the directory the study is run from
         episodes: 150                   # budget: episodes of all flows together, rounded up to whole rounds
       - name: pd-small                  # a classical controller: evaluated only, no seeds, no training
         controller: pd                  # zero or pd
@@ -692,6 +692,9 @@ def run_study(
     # the classic progress table, whose columns can be chosen, and no warning on frequent checkpoints
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
+    # trials keep the driver's working directory (Tune would move them to their own), so that a relative path
+    # in a run's env_kwargs (a `baseline` state file) names the same file in the trials as here
+    os.environ.setdefault("RAY_CHDIR_TO_TRIAL_DIR", "0")
     import ray
     from ray import tune
 

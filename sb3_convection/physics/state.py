@@ -193,10 +193,10 @@ class FlowState:
         return self.map(lambda t: t.expand(batch_size, *t.shape[1:]).clone())
 
     def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> FlowState:
-        """Move to ``device`` and cast the fields (not the float64 ``time``) to ``dtype``."""
+        """Move to ``device`` and cast the fields (not the float64 ``time`` and ``previous_dt``) to ``dtype``."""
 
         def convert(name: str, tensor: Tensor) -> Tensor:
-            keep_dtype = name == "time" or dtype is None
+            keep_dtype = name in ("time", "previous_dt") or dtype is None
             return tensor.to(device=device) if keep_dtype else tensor.to(device=device, dtype=dtype)
 
         return FlowState(**{k: None if t is None else convert(k, t) for k, t in self._tensor_fields().items()})

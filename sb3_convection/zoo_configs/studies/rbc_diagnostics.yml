@@ -30,5 +30,14 @@ runs:
   # rewards ten times larger (m = 10 in eq. 11): the action losses weigh ten times less against the critic
   - {name: m10, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
      params: *decay100, seeds: [0, 1], episodes: 50}
+  # every episode from the stable two-roll state (python benchmarks/coalescence.py --nx 48 --ny 32 --save-state
+  # benchmarks/results/states/two_rolls_48x32.pt; run the study from the repository's root): can the learner
+  # hold two rolls below what zero actuation gives there (2.095), the mechanism behind the paper's 1.83?
+  - {name: two-rolls, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}, params: *decay100, seeds: [0], episodes: 60}
+  - {name: zero-two-rolls, controller: zero, env: sb3_convection/RBCSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
+  - {name: pd-two-rolls, controller: pd, env: sb3_convection/RBCSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
   - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
   - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
