@@ -73,7 +73,7 @@ sb3_convection/RBCMarlSmall-v0:
 # GRU-augmented actors", so the paper's values above with CnnGruPolicy. The budget is ours: 36 episodes. On one
 # CPU thread an episode takes 6.5 minutes of simulation and, once learning, 16 more of updates (4.9 s per
 # gradient step): 36 episodes are most of a day there, a GPU run's budget (zoo_configs/studies/ddc_cpu.yml
-# trains CnnPolicy, 0.46 s per gradient step, for 12 episodes on a CPU)
+# trains CnnPolicy, 0.46 s per gradient step, for 8 episodes on a CPU)
 sb3_convection/DDCMarl-v0:
   n_timesteps: 57600               # ours: 36 episodes x 200 actions x 8 agent rows
   policy: 'CnnGruPolicy'           # section 7
