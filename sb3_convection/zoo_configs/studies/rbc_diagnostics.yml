@@ -34,7 +34,7 @@ runs:
   # benchmarks/results/states/two_rolls_48x32.pt; run the study from the repository's root): can the learner
   # hold two rolls below what zero actuation gives there (2.095), the mechanism behind the paper's 1.83?
   - {name: two-rolls, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
-     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}, params: *decay100, seeds: [0], episodes: 60}
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}, params: *decay100, seeds: [0, 1], episodes: 60}
   - {name: zero-two-rolls, controller: zero, env: sb3_convection/RBCSmall-v0,
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
   - {name: pd-two-rolls, controller: pd, env: sb3_convection/RBCSmall-v0,
