@@ -115,10 +115,13 @@ def test_the_rolling_mean_and_the_first_crossing():
 
 # --------------------------------------------------------------------------------------------------
 # trials and their checkpoints
-def test_a_trial_writes_its_records_model_and_evaluation(tmp_path):
-    study = Study.load(write_study(tmp_path / "study.yml", [td3_run(episodes=6)]))
+@pytest.mark.parametrize("value_check", [True, False])
+def test_a_trial_writes_its_records_model_and_evaluation(tmp_path, value_check):
+    study = Study.load(write_study(tmp_path / "study.yml", [td3_run(episodes=6, evaluation={"value_check": value_check})]))
     trial = study.trials()[0]
     evaluation = run_trial(trial, tmp_path / "out", study.checkpoint_every)
+    # the critic's check is on by default and can be left out where its three episodes cost too much
+    assert (evaluation["value_check"]["gamma"] == 0.99) if value_check else evaluation["value_check"] is None
     folder = trial_folder(tmp_path / "out", trial)
     rows = read_episodes(folder / "episodes.csv")
     assert len(rows) == 8  # 6 episodes rounded up to two rounds of the 4 environments

@@ -9,7 +9,7 @@ one of them, e.g. ``rbc_cpu.yml``)::
 
     study: rbc_cpu                      # the study's name
     checkpoint_every: 10                # episodes between trial checkpoints (default 10)
-    evaluation: {episode_length: 200}   # the final evaluation's settings, for every run (default shown)
+    evaluation: {episode_length: 200, value_check: true}   # the final evaluation's settings (defaults shown)
     runs:
       - name: maddpg-cnn-small          # a run: one configuration, trained once per seed (a trial each)
         algo: maddpg                    # a name of sb3_convection.train's --algo
@@ -80,8 +80,9 @@ from sb3_convection.experiments.value_check import critic_value_check
 CONTROLLERS = ("zero", "pd")
 STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
 RUN_KEYS = ("name", "algo", "controller", "env", "config", "params", "env_kwargs", "seeds", "episodes", "evaluation")
-EVALUATION_KEYS = ("episode_length",)
-DEFAULT_EVALUATION = {"episode_length": 200}
+EVALUATION_KEYS = ("episode_length", "value_check")
+# value_check: the critic against the returns (experiments.value_check), three episodes more of simulation
+DEFAULT_EVALUATION = {"episode_length": 200, "value_check": True}
 IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip", "running.json")
 
 
@@ -98,7 +99,8 @@ class RunSpec:
     :param env_kwargs: environment keywords over the section's.
     :param seeds: one trial each.
     :param episodes: the budget, in episodes of all flows together.
-    :param evaluation: the final evaluation's settings (``episode_length``).
+    :param evaluation: the final evaluation's settings: ``episode_length``, and ``value_check``, whether the
+        critic's values are compared with the returns that follow (its rollout is three episodes long).
     """
 
     name: str
@@ -428,8 +430,10 @@ def _train_and_evaluate(
     model.save(folder / "model.zip")
     evaluation = evaluate_model(model, run, hyperparams)
     eval_kwargs, steps = run.evaluation_env_kwargs(hyperparams), run.evaluation["episode_length"]
-    evaluation["value_check"] = critic_value_check(
-        model, run.env, eval_kwargs, steps, frame_stack=hyperparams.get("frame_stack")
+    evaluation["value_check"] = (
+        critic_value_check(model, run.env, eval_kwargs, steps, frame_stack=hyperparams.get("frame_stack"))
+        if run.evaluation.get("value_check", True)
+        else None
     )
     evaluation.update(
         wall_time=metrics.wall_time, env_steps=model.num_timesteps // agents_per_flow(env), host=socket.gethostname()

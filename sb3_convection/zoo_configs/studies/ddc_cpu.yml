@@ -9,7 +9,8 @@
 # spun up, the salty-bottom layer inserted at t = 0). Results in benchmarks/results/study/ddc_cpu/.
 study: ddc_cpu
 checkpoint_every: 2
-evaluation: {episode_length: 200}
+# no critic check: its rollout of three more episodes would cost another 40 minutes here
+evaluation: {episode_length: 200, value_check: false}
 
 runs:
   - {name: maddpg-cnn, algo: maddpg, env: sb3_convection/DDCMarl-v0, params: {policy: CnnPolicy}, seeds: [0],
