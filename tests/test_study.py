@@ -80,7 +80,7 @@ def test_a_study_reads_its_runs_and_names_unknown_ones(tmp_path):
     runs = [td3_run(seeds=[0, 3]), {"name": "pd", "controller": "pd", "env": SMALL_ID, "env_kwargs": {"compile": False}}]
     study = Study.load(write_study(tmp_path / "study.yml", runs))
     assert [trial.key for trial in study.trials()] == ["td3-mlp/seed_0", "td3-mlp/seed_3"]  # controllers have none
-    assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {"episode_length": 6}
+    assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {"episode_length": 6, "value_check": True}
     assert Path(study.runs[0].config).name == "td3.yml"  # the shipped config by default
     with pytest.raises(ValueError, match="nope"):
         study.select(["nope"])
