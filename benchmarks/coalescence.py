@@ -32,7 +32,6 @@ import torch
 import sb3_convection  # noqa: F401  (registers the environments)
 from results_io import markdown_table, save_results
 from sb3_convection.envs import PDController, SinusoidalController, ZeroController, make_convection_vec_env
-from sb3_convection.envs.task import ConvectionTask
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--nx", type=int, default=96)
@@ -103,7 +102,7 @@ for index, (row, (_, forced_actions, _)) in enumerate(zip(rows, CASES, strict=Tr
     if forced_actions:
         forcing_return = discounts[:forced_actions] @ rewards[:forced_actions, index]
         reward_needed = (pd_value - forcing_return) / (discounts[forced_actions:].sum() + beyond_episode)
-        row["break_even_nu"] = float(ConvectionTask().n_shift - reward_needed)
+        row["break_even_nu"] = float(env.task.n_shift - reward_needed)
 results = {
     "benchmark": "coalescence",
     "grid": f"{args.nx}x{args.ny}",

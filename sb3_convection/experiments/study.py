@@ -151,6 +151,8 @@ class TrialSpec:
     def from_dict(cls, data: dict[str, Any]) -> TrialSpec:
         run = dict(data["run"])
         run["seeds"] = tuple(run["seeds"])
+        # a record written before a setting existed reads with its default
+        run["evaluation"] = {**DEFAULT_EVALUATION, **run.get("evaluation", {})}
         return cls(RunSpec(**run), int(data["seed"]))
 
 
@@ -432,7 +434,7 @@ def _train_and_evaluate(
     eval_kwargs, steps = run.evaluation_env_kwargs(hyperparams), run.evaluation["episode_length"]
     evaluation["value_check"] = (
         critic_value_check(model, run.env, eval_kwargs, steps, frame_stack=hyperparams.get("frame_stack"))
-        if run.evaluation.get("value_check", True)
+        if run.evaluation["value_check"]
         else None
     )
     evaluation.update(
