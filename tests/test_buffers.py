@@ -98,6 +98,46 @@ def test_every_sampled_block_holds_the_agents_of_one_flow_and_step():
         AgentBlockReplayBuffer(100, observation_space, action_space, "cpu", n_envs=10, n_agents=4, state_space=state_space)
 
 
+def test_n_step_blocks_sum_each_agents_rewards_to_the_episode_end_and_the_newest_step():
+    observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
+    buffer = AgentBlockReplayBuffer(
+        20 * 6,
+        observation_space,
+        action_space,
+        "cpu",
+        6,
+        n_agents=3,
+        state_space=spaces.Box(-1, 1, (2,)),
+        seed=0,
+        n_steps=3,
+        gamma=0.5,
+    )
+    fill_blocks(buffer, 27)  # full and wrapped: steps 7-26 stored, episodes end after t = 9, 14, ...
+    data = buffer.sample_blocks(600)
+    times, flows, agents = data.observations.unbind(-1)
+    start = times[:, 0]
+    assert torch.all(times == start[:, None]) and torch.all(flows == flows[:, :1])  # blocks of one flow and step
+    assert set(start.unique().tolist()) == set(range(7, 27))  # every stored step starts a sum, the newest too
+    summed = torch.minimum(torch.minimum(torch.full_like(start, 3), 5 - start % 5), 27 - start)
+    expected = sum((0.5**k) * (start[:, None] + k + agents / 100) * (k < summed[:, None]) for k in range(3))
+    assert torch.allclose(data.rewards, expected)
+    assert torch.equal(data.discounts[:, 0], 0.5**summed)
+    last = start + summed - 1
+    assert torch.equal(data.next_observations[..., 0], last[:, None].expand(-1, 3) + 0.5)
+    assert torch.equal(data.next_states[:, 0], last + 0.5) and torch.equal(data.states[:, 0], start)
+    assert torch.equal(data.dones, ((last + 1) % 5 == 0).float()[:, None].expand(-1, 3))  # terminations, not the cut
+    assert torch.equal(data.following_observations, data.observations + 0.5)
+    one_step = AgentBlockReplayBuffer(
+        20 * 6, observation_space, action_space, "cpu", 6, n_agents=3, state_space=spaces.Box(-1, 1, (2,)), seed=0
+    )
+    fill_blocks(one_step, 27)
+    assert one_step.sample_blocks(5).discounts is None
+    with pytest.raises(ValueError, match="n_steps"):
+        AgentBlockReplayBuffer(
+            120, observation_space, action_space, "cpu", 6, n_agents=3, state_space=spaces.Box(-1, 1, (2,)), n_steps=0
+        )
+
+
 def test_recurrent_buffer_samples_windows_of_whole_blocks():
     observation_space, action_space = spaces.Box(-np.inf, np.inf, (3,)), spaces.Box(-1, 1, (1,))
     buffer = AgentBlockSequenceReplayBuffer(

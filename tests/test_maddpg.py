@@ -123,6 +123,24 @@ def test_a_few_hundred_learning_steps(kind, policy, updates):
     assert all(not torch.equal(p, q) for p, q in zip(before, model.actor.parameters(), strict=True))
 
 
+def test_n_step_targets_bootstrap_with_the_samples_discounts(recwarn):
+    env = small_env(episode_length=20)
+    model = MADDPG("CnnPolicy", env, learning_starts=320, batch_size=8, buffer_size=2000, seed=0, n_steps=4, gamma=0.9)
+    assert not [w for w in recwarn.list if "n_steps" in str(w.message)]  # SB3's warning about custom buffers
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (4, 0.9)
+    model.learn(16 * 20 + 5 * 20)
+    assert model._n_updates == 5 and np.isfinite(model.logger.name_to_value["train/critic_loss"])
+    data = model.replay_buffer.sample_blocks(8)
+    next_actions = torch.zeros_like(data.rewards)
+    with torch.no_grad():
+        next_q = torch.stack(model.critic_target(data.next_states, next_actions)).amin(dim=0)
+        expected = data.rewards + (1 - data.dones) * data.discounts * next_q
+        assert torch.allclose(model._critic_targets(data, next_actions), expected)
+    assert data.discounts.min() < 0.9**4 + 1e-6 and data.discounts.max() <= 0.9
+    with pytest.raises(ValueError, match="n_steps=4"):
+        MADDPG("CnnGruPolicy", env, n_steps=4)
+
+
 def test_gru_states_are_carried_per_agent_and_stored_with_the_blocks():
     env = small_env(n_flows=1, episode_length=4)
     model = MADDPG("CnnGruPolicy", env, learning_starts=10**6, buffer_size=1000)  # all warm-up

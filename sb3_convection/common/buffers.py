@@ -158,14 +158,20 @@ class AgentBlockSamples(NamedTuple):
 
     :param observations: ``(B, N, *obs_shape)``, agent ``j``'s observation in column ``j``.
     :param actions: ``(B, N, 1)``.
-    :param next_observations: ``(B, N, *obs_shape)``.
-    :param dones: ``(B, N)``, true terminations only (time limits are not terminations).
-    :param rewards: ``(B, N)``, each agent's own reward.
+    :param next_observations: ``(B, N, *obs_shape)``; with n-step returns, where the return is bootstrapped.
+    :param dones: ``(B, N)``, true terminations only (time limits are not terminations); with n-step returns,
+        at the bootstrap step.
+    :param rewards: ``(B, N)``, each agent's own reward; with n-step returns, its discounted sum over the steps.
     :param states: ``(B, *state_shape)``, the flow's global state before the step.
-    :param next_states: ``(B, *state_shape)``, after the step (the terminal state where the episode ended).
+    :param next_states: ``(B, *state_shape)``, after the step (the terminal state where the episode ended);
+        with n-step returns, where the return is bootstrapped.
     :param episode_starts: ``(L, B, N)`` for windows, 1 where the step began an episode; ``None`` otherwise.
     :param actor_states: ``(B, N, hidden)`` for windows, each actor's stored state before the window's
         first step; ``None`` otherwise.
+    :param discounts: ``(B, 1)`` with n-step returns, the bootstrap's discount ``gamma ** m`` after the ``m``
+        steps summed (fewer than ``n`` where the episode or the recording ended); ``None`` otherwise.
+    :param following_observations: ``(B, N, *obs_shape)`` with n-step returns, the observations one step
+        after ``observations`` (the temporal-smoothness partner); ``None`` otherwise (``next_observations``).
     """
 
     observations: Tensor
@@ -177,6 +183,8 @@ class AgentBlockSamples(NamedTuple):
     next_states: Tensor
     episode_starts: Tensor | None = None
     actor_states: Tensor | None = None
+    discounts: Tensor | None = None
+    following_observations: Tensor | None = None
 
 
 class AgentBlockStorage:
@@ -232,9 +240,10 @@ class AgentBlockStorage:
         return array.reshape(self.buffer_size, self.n_flows, self.n_agents, *array.shape[2:])
 
     def _block_windows(
-        self, batch_size: int, length: int, rng: np.random.Generator
+        self, batch_size: int, length: int, rng: np.random.Generator, env: VecNormalize | None
     ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Window starts, flows and the windows ``(length, B, ...)`` of the fields every block sample has."""
+        assert isinstance(self, ReplayBuffer)
         starts, flows = window_starts(self.pos, self.full, self.buffer_size, self.n_flows, length, batch_size, rng)
 
         def blocks(array: np.ndarray) -> np.ndarray:
@@ -245,7 +254,7 @@ class AgentBlockStorage:
             "actions": blocks(self.actions),
             "next_observations": blocks(self.next_observations),
             "dones": blocks(self.dones) * (1 - blocks(self.timeouts)),
-            "rewards": blocks(self.rewards),
+            "rewards": self._normalize_reward(blocks(self.rewards), env),
             "states": gather_windows(self.states, starts, flows, length),
             "next_states": gather_windows(self.next_states, starts, flows, length),
         }
@@ -253,9 +262,9 @@ class AgentBlockStorage:
 
     def _to_samples(self, fields: dict[str, np.ndarray], env: VecNormalize | None) -> AgentBlockSamples:
         assert isinstance(self, ReplayBuffer)
-        fields["observations"] = self._normalize_obs(fields["observations"], env)
-        fields["next_observations"] = self._normalize_obs(fields["next_observations"], env)
-        fields["rewards"] = self._normalize_reward(fields["rewards"], env)
+        for name in ("observations", "next_observations", "following_observations"):
+            if name in fields:
+                fields[name] = self._normalize_obs(fields[name], env)
         return AgentBlockSamples(**{name: self.to_torch(value) for name, value in fields.items()})
 
 
@@ -273,6 +282,8 @@ class AgentBlockReplayBuffer(AgentBlockStorage, ReplayBuffer):
     :param n_agents: agents per flow.
     :param state_space: the space of one flow's global state.
     :param seed: seed of the block sampler.
+    :param n_steps: n-step returns when above 1 (the arguments of SB3's ``NStepReplayBuffer``).
+    :param gamma: their discount, the algorithm's.
     """
 
     def __init__(
@@ -288,17 +299,56 @@ class AgentBlockReplayBuffer(AgentBlockStorage, ReplayBuffer):
         n_agents: int,
         state_space: spaces.Box,
         seed: int | None = None,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError("AgentBlockReplayBuffer does not support optimize_memory_usage")
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be at least 1, got {n_steps}")
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, False, handle_timeout_termination)
         self._setup_agent_blocks(n_agents, state_space)
         self.rng = np.random.default_rng(seed)
+        self.n_steps, self.gamma = n_steps, gamma
 
     def sample_blocks(self, batch_size: int, env: VecNormalize | None = None) -> AgentBlockSamples:
-        """``batch_size`` agent blocks, each all ``N`` agents of one flow at one stored step."""
-        _, _, fields = self._block_windows(batch_size, 1, self.rng)
-        return self._to_samples({name: value[0] for name, value in fields.items()}, env)
+        """``batch_size`` agent blocks, each all ``N`` agents of one flow at one stored step.
+
+        With ``n_steps > 1`` (as SB3's ``NStepReplayBuffer``) a block's rewards are each agent's discounted sum
+        over up to ``n_steps`` steps from it, and ``next_observations``, ``next_states`` and ``dones`` are those of
+        the last step summed. The sum stops at the step that ends the flow's episode (a termination or a time
+        limit) and at the newest stored step, so it never runs into another episode or into the oldest entries
+        of a full buffer; ``discounts`` is ``gamma`` to the number of steps summed.
+        """
+        if self.n_steps == 1:
+            _, _, fields = self._block_windows(batch_size, 1, self.rng, env)
+            return self._to_samples({name: value[0] for name, value in fields.items()}, env)
+        starts, flows = window_starts(self.pos, self.full, self.buffer_size, self.n_flows, 1, batch_size, self.rng)
+        offsets = np.arange(self.n_steps)
+        times = (starts[None, :] + offsets[:, None]) % self.buffer_size  # (n, B)
+
+        def at(array: np.ndarray, steps: np.ndarray) -> np.ndarray:
+            return self._by_flow(array)[steps, flows]
+
+        ends = np.logical_or(at(self.dones, times), at(self.timeouts, times))[..., 0]  # a flow's agents end together
+        ends |= offsets[:, None] >= (self.pos - 1 - starts) % self.buffer_size  # the newest stored step
+        ends[-1] = True
+        last = ends.argmax(axis=0)  # the first step that closes the sum
+        weights = (self.gamma ** offsets[:, None]) * (offsets[:, None] <= last)
+        rewards = self._normalize_reward(at(self.rewards, times), env)  # (n, B, N)
+        last_times = times[last, np.arange(batch_size)]
+        fields = {
+            "observations": at(self.observations, starts),
+            "actions": at(self.actions, starts),
+            "next_observations": at(self.next_observations, last_times),
+            "dones": at(self.dones, last_times) * (1 - at(self.timeouts, last_times)),
+            "rewards": (rewards * weights[..., None]).sum(axis=0).astype(np.float32),
+            "states": self.states[starts, flows],
+            "next_states": self.next_states[last_times, flows],
+            "discounts": (self.gamma ** (last + 1.0))[:, None].astype(np.float32),
+            "following_observations": at(self.next_observations, starts),
+        }
+        return self._to_samples(fields, env)
 
 
 class AgentBlockSequenceReplayBuffer(AgentBlockStorage, SequenceReplayBuffer):
@@ -351,7 +401,7 @@ class AgentBlockSequenceReplayBuffer(AgentBlockStorage, SequenceReplayBuffer):
 
     def sample_block_windows(self, batch_size: int, length: int, env: VecNormalize | None = None) -> AgentBlockSamples:
         """``batch_size`` windows of ``length`` consecutive steps of all ``N`` agents of one flow."""
-        starts, flows, fields = self._block_windows(batch_size, length, self.rng)
+        starts, flows, fields = self._block_windows(batch_size, length, self.rng, env)
         fields["episode_starts"] = gather_windows(self._by_flow(self.episode_starts), starts, flows, length)
         fields["actor_states"] = self._by_flow(self.actor_states)[starts, flows]
         return self._to_samples(fields, env)

@@ -47,7 +47,9 @@ SelfConvTD3 = TypeVar("SelfConvTD3", bound="ConvTD3")
 class ConvTD3(RecurrentCollectionMixin, TD3):
     """Twin Delayed DDPG for flow control (module docstring); SB3's ``TD3`` API and arguments, and:
 
-    :param n_steps: n-step returns, as SB3's ``TD3`` (feed-forward policies only).
+    :param n_steps: n-step returns, as SB3's ``TD3`` (feed-forward policies only). SB3's ``NStepReplayBuffer``
+        returns only the observation the return bootstraps from, so the temporal-smoothness pair then spans the
+        steps summed (up to ``n_steps``), not one step; MADDPG's agent-block buffer keeps the one-step pair.
 
     :param zero_mean_coef: weight of the zero-mean action loss (paper: 2.0).
     :param spatial_smoothness_coef: weight of the spatial smoothness loss (paper: 0.02).

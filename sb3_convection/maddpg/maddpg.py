@@ -33,7 +33,9 @@ flows' full observations) and, where a flow's episode ended, ``terminal_state`` 
   (:class:`~sb3_convection.common.buffers.AgentBlockSequenceReplayBuffer`): the actors start from their
   stored states, the first ``burn_in`` steps only warm the states up (R2D2), and the target actor runs
   over the same window, then one step further on each next observation. The critic is feed-forward and is
-  trained on the window's steps after the burn-in.
+  trained on the window's steps after the burn-in. With ``n_steps > 1`` (feed-forward policies) the buffer
+  sums each agent's rewards over up to ``n_steps`` steps of its flow's episode and the critic bootstraps
+  from the state after them with ``gamma ** m``; the temporal-smoothness pair stays one step apart.
 
 Time steps, ``learning_starts`` and ``buffer_size`` count VecEnv rows (agent transitions), as SB3 counts
 environments: one vector step of ``F`` flows of ``N`` agents is ``F N`` steps. Frame stacking (the paper's
@@ -42,6 +44,7 @@ environments: one vector step of ``F`` flows of ``N`` agents is ``F N`` steps. F
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -114,7 +117,10 @@ class MADDPG(ConvTD3):
     :param max_grad_norm: gradient clipping of actor and critic (paper: 0.75); ``None`` disables it.
     :param sequence_length: window length ``L`` of recurrent updates (paper: 16).
     :param burn_in: steps at the start of each window without gradient (paper: 4).
-    Others as SB3's ``TD3``, but for ``optimize_memory_usage`` and ``n_steps``, which the agent-block buffers do not offer.
+    :param n_steps: n-step returns, as SB3's ``TD3`` (feed-forward policies only): the critic's target sums
+        each agent's rewards over up to ``n_steps`` steps before bootstrapping, so values travel ``n_steps``
+        steps per backup instead of one. Not the paper's (which gives no such setting); off (1) by default.
+    Others as SB3's ``TD3``, but for ``optimize_memory_usage``, which the agent-block buffers do not offer.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -151,6 +157,7 @@ class MADDPG(ConvTD3):
         max_grad_norm: float | None = 0.75,
         sequence_length: int = 16,
         burn_in: int = 4,
+        n_steps: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -184,6 +191,7 @@ class MADDPG(ConvTD3):
             max_grad_norm=max_grad_norm,
             sequence_length=sequence_length,
             burn_in=burn_in,
+            n_steps=n_steps,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -216,9 +224,13 @@ class MADDPG(ConvTD3):
             "n_agents": self.n_agents,
             "state_space": self.policy_kwargs["state_space"],
             "seed": self.seed,
+            **({"n_steps": self.n_steps, "gamma": self.gamma} if self.n_steps > 1 else {}),
             **self.replay_buffer_kwargs,
         }
-        super()._setup_model()
+        with warnings.catch_warnings():
+            # SB3 sets n-step returns up for its own buffers only and warns about any other; this one has them
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom", category=UserWarning)
+            super()._setup_model()
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         n_agents, state_space = multi_agent_spaces(env)  # a multi-agent VecEnv already, which SB3 leaves as it is
@@ -255,11 +267,15 @@ class MADDPG(ConvTD3):
     # ----------------------------------------------------------------------------------------------
     # updates
     def _critic_targets(self, data: AgentBlockSamples, next_actions: Tensor, steps: slice = slice(None)) -> Tensor:
-        """``r_j + gamma (1 - d) min_i Q'_i,j(s', a')`` for the blocks (of the window's ``steps``), ``(..., N)``."""
+        """``r_j + gamma (1 - d) min_i Q'_i,j(s', a')`` for the blocks (of the window's ``steps``), ``(..., N)``.
+
+        With n-step samples ``r_j`` is the sum over the steps and ``gamma`` the sample's ``discounts``.
+        """
         next_states = data.next_states[steps].reshape(-1, *self.critic.observation_space.shape)
         q_heads = self.critic_target(next_states, next_actions.reshape(-1, self.n_agents))
         next_q = torch.stack(q_heads).amin(dim=0).view_as(next_actions)
-        return data.rewards[steps] + (1 - data.dones[steps]) * self.gamma * next_q
+        discounts = self.gamma if data.discounts is None else data.discounts
+        return data.rewards[steps] + (1 - data.dones[steps]) * discounts * next_q
 
     def _critic_update(self, states: Tensor, actions: Tensor, targets: Tensor) -> float:
         """One critic step on states ``(B, *state)``, joint actions and targets ``(B, N)``."""
@@ -294,7 +310,8 @@ class MADDPG(ConvTD3):
         logs = {"critic_loss": self._critic_update(data.states, data.actions.view(agents), target_q)}
         if update_actor:
             # one forward for both: the action on the next observation is the temporal-smoothness partner
-            observations = torch.cat((data.observations, data.next_observations)).flatten(0, 1)
+            following = data.next_observations if data.following_observations is None else data.following_observations
+            observations = torch.cat((data.observations, following)).flatten(0, 1)
             with record_function("update/actor_forward"):
                 actions, next_policy_actions = self.actor(observations).view(2, *agents)
             logs.update(self._actor_update(data.states, actions, next_policy_actions))

@@ -39,5 +39,13 @@ runs:
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
   - {name: pd-two-rolls, controller: pd, env: sb3_convection/RBCSmall-v0,
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
+  # n-step returns (n = 5, not the paper's): the critics lag the returns by 75 % after 60 episodes and by 45 %
+  # after 150, about one Bellman backup per target-network time (400 updates), so they see a shorter horizon
+  # than gamma = 0.99 gives; five steps per backup reach it within the budget. With gamma = 0.995 as well, a
+  # 30-action coalescence breaks even below Nu 2.03 instead of 1.94 (benchmarks/coalescence.py --gamma 0.995)
+  - {name: nstep5, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay100, n_steps: 5}, seeds: [0, 1], episodes: 60}
+  - {name: nstep5-g995, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay100, n_steps: 5, gamma: 0.995}, seeds: [0, 1], episodes: 60}
   - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
   - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
