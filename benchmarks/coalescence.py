@@ -13,10 +13,12 @@ costs Nu while the forcing lasts before the two rolls lower it; the last column 
 have to be held at from the end of the forcing on for its value to equal PD's.
 
     python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 30 60] [--actions 200] [--gamma 0.99]
-                                     [--save-state PATH]
+                                     [--save-state PATH] [--save-starts PATH]
 
 ``--save-state`` writes the final two-roll state of the longest forcing followed by zero actuation, a flow
-state file that the environments' ``baseline`` keyword starts episodes from.
+state file that the environments' ``baseline`` keyword starts episodes from. ``--save-starts`` writes the
+uncontrolled four-roll state and that two-roll state in one file: a baseline whose episodes start from
+either, drawn at random.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import torch
 import sb3_convection  # noqa: F401  (registers the environments)
 from results_io import markdown_table, save_results
 from sb3_convection.envs import PDController, SinusoidalController, ZeroController, make_convection_vec_env
+from sb3_convection.physics import FlowState
 
 parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
 parser.add_argument("--nx", type=int, default=96)
@@ -40,6 +43,7 @@ parser.add_argument("--force", type=int, nargs="+", default=[30, 60], help="acti
 parser.add_argument("--actions", type=int, default=200, help="actions per episode")
 parser.add_argument("--gamma", type=float, default=0.99, help="discount of the returns")
 parser.add_argument("--save-state", type=Path, help="where to write the final state of the longest forcing, then zero")
+parser.add_argument("--save-starts", type=Path, help="where to write the uncontrolled state and that two-roll state")
 parser.add_argument("--threads", type=int, default=1)
 args = parser.parse_args()
 torch.set_num_threads(args.threads)
@@ -147,8 +151,14 @@ title = (
     f"forcing at the cap, then another controller; {args.actions} actions in all, one thread"
 )
 save_results(Path(__file__).parent / "results" / f"coalescence_{args.nx}x{args.ny}.json", results, f"# {title}\n\n{table}")
+two_rolls = [name for name, _, _ in CASES].index(f"forced {max(args.force)}, then zero")
 if args.save_state is not None:
-    two_rolls = [name for name, _, _ in CASES].index(f"forced {max(args.force)}, then zero")
     args.save_state.parent.mkdir(parents=True, exist_ok=True)
     env.batch.flow_state(two_rolls).save(args.save_state, env.config)
     print(f"the final state of '{CASES[two_rolls][0]}' ({rows[two_rolls]['rolls_final']} rolls) is in {args.save_state}")
+if args.save_starts is not None:
+    args.save_starts.parent.mkdir(parents=True, exist_ok=True)
+    pair = [env.batch.baseline, env.batch.flow_state(two_rolls)]
+    starts = FlowState.concatenate([state.to("cpu", torch.float64) for state in pair])
+    starts.save(args.save_starts, env.config)
+    print(f"the uncontrolled state and the final state of '{CASES[two_rolls][0]}' are in {args.save_starts}")

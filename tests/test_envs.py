@@ -2,14 +2,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import SMALL
+from conftest import SMALL, SMALL_ID
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3 import TD3
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_convection  # noqa: F401  (registers the environments)
-from sb3_convection.envs import ConvectionVecEnv, RBCEnv, make_convection_vec_env
-from sb3_convection.physics import RBCConfig, load_baseline, nusselt
+from sb3_convection.envs import ConvectionVecEnv, RBCEnv, make_convection_vec_env, rbc_marl_v0
+from sb3_convection.physics import FlowState, RBCConfig, load_baseline, nusselt
 
 
 def small_env(**kwargs) -> RBCEnv:
@@ -54,6 +54,35 @@ def test_reset_starts_from_the_baseline_and_reports_its_info():
     assert observation.shape == (4, 16, 24) and np.all(observation[3] == 0)
     # temperature channel: centred and normalised by T_H - T_C
     assert -0.5 <= observation[0].min() and observation[0].max() <= 0.5
+
+
+def test_a_baseline_of_several_states_starts_each_episode_from_one_drawn_by_the_seed(tmp_path):
+    config = RBCConfig(nx=48, ny=32)
+    four_rolls = load_baseline(config)
+    moved = four_rolls.map(lambda t: torch.roll(t, 12, dims=-1) if t.dim() > 1 else t.clone())  # a quarter period on
+    starts = FlowState.concatenate([four_rolls, moved.with_history()])
+    assert starts.batch_size == 2 and torch.equal(starts.u[1], moved.u[0])
+    if four_rolls.previous_dt is None:  # a missing history becomes a zero one beside a state that has one
+        assert torch.equal(starts.previous_dt, torch.zeros(2, dtype=torch.float64))
+    paths = [tmp_path / name for name in ("four.pt", "moved.pt", "starts.pt")]
+    for state, path in zip((four_rolls, moved, starts), paths, strict=True):
+        state.save(path, config)
+    expected = [small_env(baseline=str(path)).reset(seed=0)[0] for path in paths[:2]]
+
+    def drawn(observations) -> list[int]:
+        return [next(k for k, e in enumerate(expected) if np.allclose(o, e, atol=1e-6)) for o in observations]
+
+    env = small_env(baseline=str(paths[2]))
+    single = drawn([env.reset(seed=3)[0]] + [env.reset()[0] for _ in range(7)])
+    assert set(single) == {0, 1} and drawn([env.reset(seed=3)[0]] + [env.reset()[0] for _ in range(7)]) == single
+    vec_env = make_convection_vec_env(SMALL_ID, 8, seed=3, **SMALL, baseline=str(paths[2]))
+    assert set(drawn(vec_env.reset())) == {0, 1}
+    marl = rbc_marl_v0.parallel_env(**SMALL, baseline=str(paths[2]))
+    global_states = []
+    for seed in range(8):
+        marl.reset(seed=seed)
+        global_states.append(marl.state())
+    assert set(drawn(global_states)) == {0, 1}
 
 
 def test_step_reward_info_and_previous_action_channel():

@@ -20,6 +20,7 @@ from conftest import SMALL_ID, SMALL_MARL_ID
 from sb3_convection.envs import make_convection_vec_env
 from sb3_convection.experiments import study as study_module
 from sb3_convection.experiments.config import shipped_config
+from sb3_convection.physics import RBCConfig, load_baseline, nusselt
 from sb3_convection.experiments.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
 from sb3_convection.experiments.episodes import actuation_smoothness, late_mean, read_episodes
 from sb3_convection.experiments.study import (
@@ -80,7 +81,11 @@ def test_a_study_reads_its_runs_and_names_unknown_ones(tmp_path):
     runs = [td3_run(seeds=[0, 3]), {"name": "pd", "controller": "pd", "env": SMALL_ID, "env_kwargs": {"compile": False}}]
     study = Study.load(write_study(tmp_path / "study.yml", runs))
     assert [trial.key for trial in study.trials()] == ["td3-mlp/seed_0", "td3-mlp/seed_3"]  # controllers have none
-    assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {"episode_length": 6, "value_check": True}
+    assert study.runs[1].controller == "pd" and study.runs[0].evaluation == {
+        "episode_length": 6,
+        "value_check": True,
+        "env_kwargs": {},
+    }
     assert Path(study.runs[0].config).name == "td3.yml"  # the shipped config by default
     with pytest.raises(ValueError, match="nope"):
         study.select(["nope"])
@@ -331,6 +336,19 @@ def test_a_controller_run_evaluates_on_one_thread_and_restores_the_drivers(tmp_p
         assert threads_seen == [1] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_the_evaluation_environment_takes_the_evaluations_keywords_over_the_trainings(tmp_path):
+    two_rolls = str(Path(__file__).parents[1] / "benchmarks" / "results" / "states" / "two_rolls_48x32.pt")
+    runs = [
+        {"name": name, "controller": "zero", "env": SMALL_ID, "env_kwargs": {"compile": False, "baseline": two_rolls}, **extra}
+        for name, extra in (("two", {}), ("four", {"evaluation": {"env_kwargs": {"baseline": None}}}))
+    ]
+    two, four = Study.load(write_study(tmp_path / "study.yml", runs)).runs
+    assert two.evaluation_env_kwargs()["baseline"] == two_rolls and four.evaluation_env_kwargs()["baseline"] is None
+    nu = {run.name: evaluate_controller_run(run, tmp_path / "out")["nu_avg"] for run in (two, four)}
+    uncontrolled = nusselt(load_baseline(RBCConfig(nx=48, ny=32)), RBCConfig(nx=48, ny=32)).item()
+    assert nu["four"] == pytest.approx(uncontrolled, rel=1e-3) and nu["two"] < uncontrolled - 0.3  # 2.10 against 2.55
 
 
 # --------------------------------------------------------------------------------------------------

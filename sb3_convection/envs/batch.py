@@ -132,9 +132,7 @@ class ConvectionBatch:
             baseline, _ = FlowState.load(task.baseline, self.config)
         else:
             baseline = cached_baseline(self.config)
-        if baseline.batch_size != 1:
-            raise ValueError(f"the baseline file must hold one environment, it holds {baseline.batch_size}")
-        self.baseline = baseline.to(device=task.device)
+        self.baseline = baseline.to(device=task.device)  # one start state, or several to draw from
         self.actuation = WallActuation(
             self.config.nx,
             task.n_segments,
@@ -152,19 +150,29 @@ class ConvectionBatch:
         self.elapsed_steps = np.zeros(batch_size, dtype=np.int64)
         self.last_advance_steps = 0  # solver steps of the last action period (the most over the batch)
         self.finished = np.ones(batch_size, dtype=bool)  # no episode has started yet
-        self.solver.reset(self.baseline)
+        self.solver.reset(self._start_states([0], [0]))
         self._last = self._measure()
         self._last.observation = self.observe()
 
     # ----------------------------------------------------------------------------------------------
-    def reset(self, indices: Sequence[int], shifts: Sequence[int] | None = None) -> np.ndarray:
-        """Start new episodes in ``indices`` from the baseline, rolled by ``shifts`` cells in x.
+    def draw_start(self, rng: np.random.Generator) -> tuple[int, int]:
+        """A new episode's start drawn from an environment's ``rng``: its shift in cells (``task.random_shift``,
+        else 0) and its state among the baseline's (the first, where the baseline holds one)."""
+        shift = int(rng.integers(self.config.nx)) if self.task.random_shift else 0
+        state = int(rng.integers(self.baseline.batch_size)) if self.baseline.batch_size > 1 else 0
+        return shift, state
+
+    def reset(
+        self, indices: Sequence[int], shifts: Sequence[int] | None = None, states: Sequence[int] | None = None
+    ) -> np.ndarray:
+        """Start new episodes in ``indices`` from the baseline's ``states``, rolled by ``shifts`` cells in x.
 
         :return: the observations of the reset environments, ``(len(indices), C, h, w)``.
         """
         indices = list(indices)
         shifts = [0] * len(indices) if shifts is None else [int(shift) for shift in shifts]
-        self.solver.reset_envs(indices, self._shifted_baseline(shifts))
+        states = [0] * len(indices) if states is None else [int(state) for state in states]
+        self.solver.reset_envs(indices, self._start_states(shifts, states))
         self.previous_actions[indices] = 0.0
         self.elapsed_steps[indices] = 0
         self.finished[indices] = False
@@ -203,7 +211,7 @@ class ConvectionBatch:
                 diverged[error.env_indices] = True
                 # the solver kept the state from before the advance: park the diverged environments on the
                 # baseline so the batch can be recomputed (they are reset before they step again)
-                self.solver.reset_envs(error.env_indices, self.baseline)
+                self.solver.reset_envs(error.env_indices, self._start_states([0], [0]))
         self.previous_actions = torch.where(parked, self.previous_actions, constrained)
         self.elapsed_steps += 1
         measured = self._measure()
@@ -243,11 +251,17 @@ class ConvectionBatch:
         local_values = local.double().cpu().numpy()
         return BatchStep(np.empty(0, np.float32), values, local_values, roll_count(state), empty, empty, salinity)
 
-    def _shifted_baseline(self, shifts: list[int]) -> FlowState:
+    def _start_states(self, shifts: list[int], states: list[int]) -> FlowState:
+        """The baseline's ``states``, each rolled by its shift in x."""
+        if max(states, default=0) >= self.baseline.batch_size:
+            raise ValueError(f"start states {states}: the baseline holds {self.baseline.batch_size}")
+
         def roll(tensor: Tensor) -> Tensor:
-            if tensor.dim() == 1:  # the time
-                return tensor.expand(len(shifts)).clone()
-            return torch.stack([torch.roll(tensor[0], shift, dims=-1) for shift in shifts])
+            if tensor.dim() == 1:  # per environment: the time, the previous step
+                return tensor[states].clone()
+            return torch.stack(
+                [torch.roll(tensor[state], shift, dims=-1) for state, shift in zip(states, shifts, strict=True)]
+            )
 
         return self.baseline.map(roll)
 

@@ -123,8 +123,8 @@ class RBCMarlEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         if seed is not None:
             self._np_random, _ = seeding.np_random(seed)
-        shift = int(self._np_random.integers(self._batch.config.nx)) if self.task.random_shift else 0
-        self._full_observation = self._batch.reset([0], [shift])[0]
+        shift, state = self._batch.draw_start(self._np_random)
+        self._full_observation = self._batch.reset([0], [shift], [state])[0]
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos(self._batch.info(0))
 

@@ -74,8 +74,8 @@ class RBCEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        shift = int(self.np_random.integers(self.config.nx)) if self.task.random_shift else 0
-        observation = self._batch.reset([0], [shift])[0]
+        shift, state = self._batch.draw_start(self.np_random)
+        observation = self._batch.reset([0], [shift], [state])[0]
         return observation, self._batch.info(0)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:

@@ -78,6 +78,8 @@ class ConvectionTask:
     :param baseline: path of a state file (:meth:`FlowState.save`) to start episodes from; by default the
         shipped uncontrolled state of the grid, or a spin-up cached on first use for other parameters
         (:mod:`sb3_convection.physics.baseline`; for DDC the spun-up flow with the two fresh salt layers).
+        A file of several environments' states (:meth:`FlowState.concatenate`) is a set of starts: each
+        episode starts from one of them drawn from the environment's seeded generator (after its shift).
     """
 
     flow: Flow = "rbc"

@@ -86,13 +86,9 @@ class BatchedVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         super().__init__(n_flows * rows_per_flow, observation_space, action_space)
 
-    def _draw_shifts(self, flows: Sequence[int]) -> list[int]:
-        if not self.task.random_shift:
-            return [0] * len(flows)
-        return [int(self.views[flow].np_random.integers(self.config.nx)) for flow in flows]
-
     def _reset_flows(self, flows: Sequence[int]) -> np.ndarray:
-        return self.batch.reset(flows, self._draw_shifts(flows))
+        starts = [self.batch.draw_start(self.views[flow].np_random) for flow in flows]
+        return self.batch.reset(flows, [shift for shift, _ in starts], [state for _, state in starts])
 
     def _seed_flows(self, seeds: Sequence[int | None]) -> None:
         for view, seed in zip(self.views, seeds, strict=True):

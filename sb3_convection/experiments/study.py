@@ -9,7 +9,7 @@ one of them, e.g. ``rbc_cpu.yml``)::
 
     study: rbc_cpu                      # the study's name
     checkpoint_every: 10                # episodes between trial checkpoints (default 10)
-    evaluation: {episode_length: 200, value_check: true}   # the final evaluation's settings (defaults shown)
+    evaluation: {episode_length: 200, value_check: true, env_kwargs: {}}   # the final evaluation's settings (defaults)
     runs:
       - name: maddpg-cnn-small          # a run: one configuration, trained once per seed (a trial each)
         algo: maddpg                    # a name of sb3_convection.train's --algo
@@ -80,9 +80,10 @@ from sb3_convection.experiments.value_check import critic_value_check
 CONTROLLERS = ("zero", "pd")
 STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
 RUN_KEYS = ("name", "algo", "controller", "env", "config", "params", "env_kwargs", "seeds", "episodes", "evaluation")
-EVALUATION_KEYS = ("episode_length", "value_check")
-# value_check: the critic against the returns (experiments.value_check), three episodes more of simulation
-DEFAULT_EVALUATION = {"episode_length": 200, "value_check": True}
+EVALUATION_KEYS = ("episode_length", "value_check", "env_kwargs")
+# value_check: the critic against the returns (experiments.value_check), three episodes more of simulation;
+# env_kwargs: the evaluation's environment keywords over the training's
+DEFAULT_EVALUATION = {"episode_length": 200, "value_check": True, "env_kwargs": {}}
 IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip", "running.json")
 
 
@@ -99,8 +100,10 @@ class RunSpec:
     :param env_kwargs: environment keywords over the section's.
     :param seeds: one trial each.
     :param episodes: the budget, in episodes of all flows together.
-    :param evaluation: the final evaluation's settings: ``episode_length``, and ``value_check``, whether the
-        critic's values are compared with the returns that follow (its rollout is three episodes long).
+    :param evaluation: the final evaluation's settings: ``episode_length``; ``value_check``, whether the
+        critic's values are compared with the returns that follow (its rollout is three episodes long); and
+        ``env_kwargs``, environment keywords over the training's (``{baseline: null}`` evaluates from the
+        uncontrolled steady state a run trained from other starts).
     """
 
     name: str
@@ -124,8 +127,8 @@ class RunSpec:
         return hyperparams
 
     def evaluation_env_kwargs(self, hyperparams: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The environment keywords of the evaluation: the training's, with the evaluation's episode length."""
-        env_kwargs = (hyperparams or {}).get("env_kwargs", self.env_kwargs)
+        """The environment keywords of the evaluation: the training's, with the evaluation's over them."""
+        env_kwargs = {**(hyperparams or {}).get("env_kwargs", self.env_kwargs), **self.evaluation["env_kwargs"]}
         return {**env_kwargs, "episode_length": int(self.evaluation["episode_length"]), "random_shift": False}
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -184,6 +184,19 @@ class FlowState:
             explicit_v=torch.zeros_like(self.v[:, 1:-1], memory_format=torch.contiguous_format),
             explicit_scalars=torch.zeros_like(self.scalars),
             previous_dt=torch.zeros_like(self.time),
+        )
+
+    @classmethod
+    def concatenate(cls, states: Sequence[FlowState]) -> FlowState:
+        """The environments of ``states`` in one state, in order; where some have a history and others none,
+        those without get a zero history (a fresh start, as after a reset)."""
+        if not states:
+            raise ValueError("no states to concatenate")
+        if len({state.previous_dt is None for state in states}) > 1:
+            states = [state.with_history() for state in states]
+        fields = [state._tensor_fields() for state in states]
+        return cls(
+            **{name: None if tensor is None else torch.cat([f[name] for f in fields]) for name, tensor in fields[0].items()}
         )
 
     def repeat(self, batch_size: int) -> FlowState:

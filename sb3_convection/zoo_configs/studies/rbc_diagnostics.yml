@@ -35,6 +35,12 @@ runs:
   # hold two rolls below what zero actuation gives there (2.095), the mechanism behind the paper's 1.83?
   - {name: two-rolls, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}, params: *decay100, seeds: [0, 1], episodes: 60}
+  # episodes start from four rolls or from two, drawn at random (python benchmarks/coalescence.py --nx 48 --ny 32
+  # --save-starts benchmarks/results/states/four_and_two_rolls_48x32.pt), evaluated from four rolls as every
+  # other run: does what is learnt on two rolls carry over to a route from four?
+  - {name: mixed-starts, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/four_and_two_rolls_48x32.pt}, params: *decay100,
+     evaluation: {env_kwargs: {baseline: null}}, seeds: [0, 1], episodes: 60}
   - {name: zero-two-rolls, controller: zero, env: sb3_convection/RBCSmall-v0,
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/two_rolls_48x32.pt}}
   - {name: pd-two-rolls, controller: pd, env: sb3_convection/RBCSmall-v0,
