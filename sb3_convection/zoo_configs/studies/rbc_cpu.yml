@@ -35,6 +35,10 @@ runs:
   # against the critic (the lead of rbc_diagnostics' m10 run); offered to stock TD3 with the same change
   - {name: maddpg-m10-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: {<<: *small_env, reward_scale: 10.0},
      params: *small_marl, seeds: [0, 1, 2], episodes: 150}
+  # not the paper's: n-step critic targets (n = 5), so that the critic's values reach the horizon of gamma within
+  # the budget (rbc_diagnostics' nstep5 run: its critic lags the returns by 25 % after 60 episodes, 75 % with n = 1)
+  - {name: maddpg-nstep5-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_marl, n_steps: 5}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-gru-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-stack4-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
