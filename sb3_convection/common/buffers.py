@@ -320,35 +320,37 @@ class AgentBlockReplayBuffer(AgentBlockStorage, ReplayBuffer):
         limit) and at the newest stored step, so it never runs into another episode or into the oldest entries
         of a full buffer; ``discounts`` is ``gamma`` to the number of steps summed.
         """
-        if self.n_steps == 1:
-            _, _, fields = self._block_windows(batch_size, 1, self.rng, env)
-            return self._to_samples({name: value[0] for name, value in fields.items()}, env)
-        starts, flows = window_starts(self.pos, self.full, self.buffer_size, self.n_flows, 1, batch_size, self.rng)
+        starts, flows, windows = self._block_windows(batch_size, 1, self.rng, env)
+        fields = {name: value[0] for name, value in windows.items()}
+        if self.n_steps > 1:
+            fields["following_observations"] = fields["next_observations"]
+            fields.update(self._n_step_fields(starts, flows, env))
+        return self._to_samples(fields, env)
+
+    def _n_step_fields(self, starts: np.ndarray, flows: np.ndarray, env: VecNormalize | None) -> dict[str, np.ndarray]:
+        """The fields an n-step sum replaces in the blocks at ``starts`` of ``flows`` (:meth:`sample_blocks`)."""
         offsets = np.arange(self.n_steps)
         times = (starts[None, :] + offsets[:, None]) % self.buffer_size  # (n, B)
 
         def at(array: np.ndarray, steps: np.ndarray) -> np.ndarray:
             return self._by_flow(array)[steps, flows]
 
-        ends = np.logical_or(at(self.dones, times), at(self.timeouts, times))[..., 0]  # a flow's agents end together
+        dones, timeouts = at(self.dones, times), at(self.timeouts, times)  # (n, B, N)
+        ends = np.logical_or(dones, timeouts)[..., 0]  # a flow's agents end together
         ends |= offsets[:, None] >= (self.pos - 1 - starts) % self.buffer_size  # the newest stored step
         ends[-1] = True
         last = ends.argmax(axis=0)  # the first step that closes the sum
         weights = (self.gamma ** offsets[:, None]) * (offsets[:, None] <= last)
-        rewards = self._normalize_reward(at(self.rewards, times), env)  # (n, B, N)
-        last_times = times[last, np.arange(batch_size)]
-        fields = {
-            "observations": at(self.observations, starts),
-            "actions": at(self.actions, starts),
+        rewards = self._normalize_reward(at(self.rewards, times), env)
+        columns = np.arange(len(starts))
+        last_times = times[last, columns]
+        return {
             "next_observations": at(self.next_observations, last_times),
-            "dones": at(self.dones, last_times) * (1 - at(self.timeouts, last_times)),
+            "dones": (dones * (1 - timeouts))[last, columns],
             "rewards": (rewards * weights[..., None]).sum(axis=0).astype(np.float32),
-            "states": self.states[starts, flows],
             "next_states": self.next_states[last_times, flows],
             "discounts": (self.gamma ** (last + 1.0))[:, None].astype(np.float32),
-            "following_observations": at(self.next_observations, starts),
         }
-        return self._to_samples(fields, env)
 
 
 class AgentBlockSequenceReplayBuffer(AgentBlockStorage, SequenceReplayBuffer):
