@@ -39,6 +39,15 @@ runs:
   # the budget (rbc_diagnostics' nstep5 run: its critic lags the returns by 25 % after 60 episodes, 75 % with n = 1)
   - {name: maddpg-nstep5-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_marl, n_steps: 5}, seeds: [0, 1, 2], episodes: 150}
+  # not the paper's: each episode starts from four rolls or from two (drawn per episode), so that the replay
+  # buffer holds the two-roll flow's low Nu the actors must find (rbc_diagnostics' mixed-starts run);
+  # evaluated from four rolls, as every other row
+  - {name: maddpg-mixed-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/four_and_two_rolls_48x32.pt}, params: *small_marl,
+     evaluation: {env_kwargs: {baseline: null}}, seeds: [0, 1, 2], episodes: 150}
+  - {name: maddpg-nstep5-mixed-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/four_and_two_rolls_48x32.pt},
+     params: {<<: *small_marl, n_steps: 5}, evaluation: {env_kwargs: {baseline: null}}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-gru-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-stack4-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
