@@ -247,3 +247,45 @@ def test_progress_bar_and_tensorboard_logging(tmp_path):
     model = ConvTD3("CnnPolicy", env, buffer_size=100, learning_starts=4, batch_size=4, tensorboard_log=str(tmp_path))
     model.learn(12, progress_bar=True)
     assert list(tmp_path.glob("ConvTD3_1/events.out.tfevents.*"))
+
+
+@pytest.mark.parametrize("coef", [0.0, 0.05])
+def test_the_preactivation_loss_brings_a_saturated_actor_back(coef):
+    model = ConvTD3(
+        "MlpPolicy",
+        "Pendulum-v1",
+        learning_starts=50,
+        batch_size=32,
+        learning_rate=0.05,
+        policy_kwargs={"net_arch": [16]},
+        preactivation_coef=coef,
+        seed=0,
+    )
+    with torch.no_grad():
+        model.actor.mu[-2].bias.fill_(12.0)  # every output saturated: tanh rounds to exactly 1
+    before = [p.detach().clone() for p in model.actor.parameters()]
+    model.learn(50 + 400)  # 400 gradient steps, 200 of them actor updates
+    observations = torch.as_tensor(model.replay_buffer.observations[:450, 0])
+    with torch.no_grad():
+        outputs = model.actor(observations)
+    logged = model.logger.name_to_value
+    if coef == 0:
+        # the critic's gradient and the paper's action losses all pass through tanh' = 0: the actor never moves
+        assert all(torch.equal(p, q) for p, q in zip(before, model.actor.parameters(), strict=True))
+        assert torch.all(outputs == 1.0) and logged["train/saturated_fraction"] == 1.0
+        assert "train/preactivation_loss" not in logged
+    else:
+        assert (outputs.abs() > 0.99).float().mean() < 0.5
+        assert np.isfinite(logged["train/preactivation_loss"]) and logged["train/saturated_fraction"] < 1.0
+
+
+def test_the_preactivation_loss_in_recurrent_updates():
+    env = make_convection_vec_env("sb3_convection/RBCSmall-v0", n_envs=2, episode_length=10, seed=0, **SMALL)
+    windows = {"sequence_length": 4, "burn_in": 1}
+    model = ConvTD3(
+        "CnnGruPolicy", env, learning_starts=8, batch_size=4, buffer_size=100, seed=0, preactivation_coef=0.1, **windows
+    )
+    model.learn(12)
+    assert model._n_updates > 0
+    assert np.isfinite(model.logger.name_to_value["train/preactivation_loss"])
+    assert 0.0 <= model.logger.name_to_value["train/saturated_fraction"] <= 1.0

@@ -264,3 +264,24 @@ def test_the_centralised_critic_solves_a_cooperative_task_independent_learners_h
     independent = TD3("MlpPolicy", SignalSumVecEnv(), batch_size=64, **kwargs).learn(6000)
     assert abs(action_bias(maddpg)) < 0.1
     assert action_bias(independent) > 0.15  # the expectile argument above predicts 0.21
+
+
+@pytest.mark.parametrize("policy", ["CnnPolicy", "CnnGruPolicy"])
+def test_the_preactivation_loss_is_added_and_logged(policy):
+    env = small_env(episode_length=20)
+    windows = {"sequence_length": 8, "burn_in": 2} if policy == "CnnGruPolicy" else {}
+    model = MADDPG(
+        policy,
+        env,
+        learning_starts=320,
+        batch_size=8,
+        buffer_size=2000,
+        seed=0,
+        gradient_steps=2,
+        preactivation_coef=0.1,
+        **windows,
+    )
+    model.learn(16 * 20 + 2 * 20)
+    assert model._n_updates == 4
+    assert np.isfinite(model.logger.name_to_value["train/preactivation_loss"])
+    assert 0.0 <= model.logger.name_to_value["train/saturated_fraction"] <= 1.0

@@ -222,6 +222,8 @@ def reference() -> dict[str, dict[str, Any]]:
 def test_one_update_gives_the_recorded_losses_and_gradients(case, chunk_size, reference, monkeypatch):
     monkeypatch.setattr(torch_layers, "CPU_CHUNK_SIZE", chunk_size)  # 7: every encoder pass runs in chunks
     expected, result = reference[case], one_update(case)
+    # the update's logs now add the actor's saturated fraction, a measure, not a loss
+    assert 0.0 <= result["losses"].pop("saturated_fraction") <= 1.0
     assert result["losses"].keys() == expected["losses"].keys()
     for name, value in expected["losses"].items():
         assert result["losses"][name] == pytest.approx(value, rel=RELATIVE_TOLERANCE), name

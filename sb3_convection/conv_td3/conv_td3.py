@@ -5,7 +5,9 @@ Differences from SB3's ``TD3`` (paper, sections 3.1 and 3.3-3.6):
 * the actor's objective adds the weighted action losses of :mod:`sb3_convection.common.action_losses`
   (zero mean, spatial and temporal smoothness, energy), each logged as ``train/<name>_loss``; for
   feed-forward policies the temporal pair is the policy's action on a transition's observation and on its
-  next observation, for recurrent ones consecutive actions of a window;
+  next observation, for recurrent ones consecutive actions of a window; with ``preactivation_coef`` (not the
+  paper's) a loss on the values before the actor's tanh as well, and ``train/saturated_fraction`` logs the
+  share of the actor's outputs beyond ±0.99 in its updates;
 * gradients of actor and critic are clipped to ``max_grad_norm`` (0.75 in the paper);
 * with a recurrent policy (``CnnGruPolicy``, ``MlpGruPolicy``) the GRU states of actor and critic are
   carried through collection, the random warm-up included, reset only at episode starts and stored with
@@ -34,7 +36,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.profiler import record_function
 
-from sb3_convection.common.action_losses import ActionPenalties
+from sb3_convection.common.action_losses import ActionPenalties, recorded_preactivations, squashing_layer
 from sb3_convection.common.buffers import SequenceReplayBuffer
 from sb3_convection.common.recurrent.collection import RecurrentCollectionMixin
 from sb3_convection.common.recurrent.windows import burn_in_actor, temporal_pair_mask, window_features
@@ -42,6 +44,8 @@ from sb3_convection.conv_td3.policies import CnnGruPolicy, CnnPolicy, MlpGruPoli
 
 Tensor = torch.Tensor
 SelfConvTD3 = TypeVar("SelfConvTD3", bound="ConvTD3")
+
+SATURATED = 0.99  # an actor output beyond this (before the env's constraints) counts as saturated in the logs
 
 
 class ConvTD3(RecurrentCollectionMixin, TD3):
@@ -56,6 +60,9 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
     :param temporal_smoothness_coef: weight of the temporal smoothness loss (paper: 0.025).
     :param energy_coef: weight of the action energy loss (paper: 0.1).
     :param periodic_smoothness: include the wrap-around neighbours (last and first segment) in the spatial loss.
+    :param preactivation_coef: weight of the loss ``<z^2>`` on the actor's values before its tanh
+        (:mod:`sb3_convection.common.action_losses`). Not the paper's; off (0) by default. It keeps the actor's
+        outputs off saturation, where the critic's gradient and the energy loss's vanish.
     :param max_grad_norm: gradient clipping of actor and critic (paper: 0.75); ``None`` disables it.
     :param sequence_length: window length ``L`` of recurrent updates (paper: 16).
     :param burn_in: steps at the start of each window without gradient (paper: 4).
@@ -93,6 +100,7 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
         temporal_smoothness_coef: float = 0.025,
         energy_coef: float = 0.1,
         periodic_smoothness: bool = True,
+        preactivation_coef: float = 0.0,
         max_grad_norm: float | None = 0.75,
         sequence_length: int = 16,
         burn_in: int = 4,
@@ -132,7 +140,12 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
             _init_setup_model=False,
         )
         self.action_penalties = ActionPenalties(
-            zero_mean_coef, spatial_smoothness_coef, temporal_smoothness_coef, energy_coef, periodic_smoothness
+            zero_mean_coef,
+            spatial_smoothness_coef,
+            temporal_smoothness_coef,
+            energy_coef,
+            periodic_smoothness,
+            preactivation_coef,
         )
         self.max_grad_norm = max_grad_norm
         self.sequence_length = sequence_length
@@ -164,6 +177,8 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
                     f"{self.sequence_length * self.n_envs}, so that every update finds whole windows"
                 )
         super()._setup_model()
+        if self._penalises_preactivations:
+            squashing_layer(self.actor)  # fails here, not at the first update, for an actor without a tanh head
         self._reset_recurrent_states()
 
     # ----------------------------------------------------------------------------------------------
@@ -174,6 +189,10 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
         if self.max_grad_norm is not None:
             nn.utils.clip_grad_norm_(module.parameters(), self.max_grad_norm)
         module.optimizer.step()
+
+    @property
+    def _penalises_preactivations(self) -> bool:
+        return self.action_penalties.preactivation > 0
 
     @property
     def _shares_encoder(self) -> bool:
@@ -207,11 +226,17 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
             self.logger.record(f"train/{name}", float(np.mean(values)))
 
     def _actor_loss(
-        self, q_values: Tensor, actions: Tensor, previous_actions: Tensor, mask: Tensor | None = None
+        self,
+        q_values: Tensor,
+        actions: Tensor,
+        previous_actions: Tensor,
+        mask: Tensor | None = None,
+        preactivations: list[Tensor] | None = None,
     ) -> tuple[Tensor, dict[str, float]]:
-        penalty, parts = self.action_penalties(actions, previous_actions, mask)
+        penalty, parts = self.action_penalties(actions, previous_actions, mask, preactivations)
         objective = -q_values.mean()
         logs = {"actor_loss": float(objective.detach()), **{f"{name}_loss": value for name, value in parts.items()}}
+        logs["saturated_fraction"] = float((actions.detach().abs() > SATURATED).float().mean())
         return objective + penalty, logs
 
     def _train_on_transitions(self, batch_size: int, update_actor: bool) -> dict[str, float]:
@@ -228,9 +253,11 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
         if update_actor:
             with record_function("update/actor"):
                 # one forward for both: the action on the next observation is the temporal-smoothness partner
-                actions, next_policy_actions = self.actor(torch.cat((data.observations, data.next_observations))).chunk(2)
+                with recorded_preactivations(self.actor, self._penalises_preactivations) as preactivations:
+                    both = self.actor(torch.cat((data.observations, data.next_observations)))
+                actions, next_policy_actions = both.chunk(2)
                 loss, actor_logs = self._actor_loss(
-                    self.critic.q1_forward(data.observations, actions), actions, next_policy_actions
+                    self.critic.q1_forward(data.observations, actions), actions, next_policy_actions, None, preactivations
                 )
                 self._optimize(self.actor, loss)
             self._update_targets()
@@ -280,16 +307,17 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
                 if shared:
                     window = features.detach() if burn_features is None else torch.cat((burn_features, features.detach()))
                 actor_start, previous = burn_in_actor(self.actor, observations, data.actor_states, starts, burn, window)
-                if shared:
-                    actions, _ = self.actor.act_on_features(window[burn:], actor_start, starts[burn:])
-                else:
-                    actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
+                with recorded_preactivations(self.actor, self._penalises_preactivations) as preactivations:
+                    if shared:
+                        actions, _ = self.actor.act_on_features(window[burn:], actor_start, starts[burn:])
+                    else:
+                        actions, _ = self.actor.forward_sequence(observations[burn:], actor_start, starts[burn:])
                 previous_actions = torch.cat((previous[None], actions[:-1]))
                 mask = temporal_pair_mask(starts, burn)
                 # the critic's states of the window from before its step: the actor's objective reads the
                 # heads as updated, on the states the critic loss was computed on
                 q_values = self.critic.q1_forward(critic_states.detach(), actions)
-                loss, actor_logs = self._actor_loss(q_values, actions, previous_actions, mask)
+                loss, actor_logs = self._actor_loss(q_values, actions, previous_actions, mask, preactivations)
                 self._optimize(self.actor, loss)
             self._update_targets()
             logs.update(actor_logs)

@@ -58,6 +58,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.vec_env import VecEnv
 from torch.profiler import record_function
 
+from sb3_convection.common.action_losses import recorded_preactivations
 from sb3_convection.common.buffers import (
     AgentBlockReplayBuffer,
     AgentBlockSamples,
@@ -114,6 +115,8 @@ class MADDPG(ConvTD3):
     :param temporal_smoothness_coef: weight of the temporal smoothness loss (paper: 0.025).
     :param energy_coef: weight of the action energy loss (paper: 0.1).
     :param periodic_smoothness: include the pair of the last and the first agent in the spatial loss.
+    :param preactivation_coef: weight of the loss on the actor's values before its tanh, as ConvTD3's (not the
+        paper's; off by default).
     :param max_grad_norm: gradient clipping of actor and critic (paper: 0.75); ``None`` disables it.
     :param sequence_length: window length ``L`` of recurrent updates (paper: 16).
     :param burn_in: steps at the start of each window without gradient (paper: 4).
@@ -154,6 +157,7 @@ class MADDPG(ConvTD3):
         temporal_smoothness_coef: float = 0.025,
         energy_coef: float = 0.1,
         periodic_smoothness: bool = True,
+        preactivation_coef: float = 0.0,
         max_grad_norm: float | None = 0.75,
         sequence_length: int = 16,
         burn_in: int = 4,
@@ -188,6 +192,7 @@ class MADDPG(ConvTD3):
             temporal_smoothness_coef=temporal_smoothness_coef,
             energy_coef=energy_coef,
             periodic_smoothness=periodic_smoothness,
+            preactivation_coef=preactivation_coef,
             max_grad_norm=max_grad_norm,
             sequence_length=sequence_length,
             burn_in=burn_in,
@@ -284,19 +289,27 @@ class MADDPG(ConvTD3):
             self._optimize(self.critic, critic_loss)
         return float(critic_loss.detach())
 
-    def _actor_update(self, states: Tensor, actions: Tensor, previous: Tensor, mask: Tensor | None = None) -> dict[str, float]:
+    def _actor_update(
+        self,
+        states: Tensor,
+        actions: Tensor,
+        previous: Tensor,
+        mask: Tensor | None = None,
+        preactivations: list[Tensor] | None = None,
+    ) -> dict[str, float]:
         """One actor step: ``-mean_j Q_j`` of the actor's joint actions plus their action losses.
 
         :param states: global states ``(B, *state)``.
         :param actions: the actor's joint actions ``(..., N)`` with ``B`` blocks in all.
         :param previous: the actor's joint actions at the neighbouring steps (temporal smoothness).
         :param mask: valid temporal pairs (windows).
+        :param preactivations: the actor's values before its tanh in the forwards of ``actions`` and ``previous``.
         """
         with torch.no_grad(), record_function("update/critic_features_for_actor"):
             features = self.critic.encode(states)  # after the critic's step, as in TD3; no gradient to the trunk
         with record_function("update/actor_loss_backward_step"):
             q_values = self.critic.first_head(features, actions.reshape(-1, self.n_agents))
-            loss, logs = self._actor_loss(q_values, actions, previous, mask)
+            loss, logs = self._actor_loss(q_values, actions, previous, mask, preactivations)
             self._optimize(self.actor, loss)
         self._update_targets()
         return logs
@@ -312,9 +325,12 @@ class MADDPG(ConvTD3):
             # one forward for both: the action on the next observation is the temporal-smoothness partner
             following = data.next_observations if data.following_observations is None else data.following_observations
             observations = torch.cat((data.observations, following)).flatten(0, 1)
-            with record_function("update/actor_forward"):
+            with (
+                record_function("update/actor_forward"),
+                recorded_preactivations(self.actor, self._penalises_preactivations) as preactivations,
+            ):
                 actions, next_policy_actions = self.actor(observations).view(2, *agents)
-            logs.update(self._actor_update(data.states, actions, next_policy_actions))
+            logs.update(self._actor_update(data.states, actions, next_policy_actions, None, preactivations))
         return logs
 
     def _train_on_windows(self, batch_size: int, update_actor: bool) -> dict[str, float]:
@@ -338,11 +354,12 @@ class MADDPG(ConvTD3):
             observations = data.observations.flatten(1, 2)
             with record_function("update/actor_forward"):
                 actor_states, previous = burn_in_actor(self.actor, observations, actor_states, starts, burn)
-                actions, _ = self.actor.forward_sequence(observations[burn:], actor_states, starts[burn:])
+                with recorded_preactivations(self.actor, self._penalises_preactivations) as preactivations:
+                    actions, _ = self.actor.forward_sequence(observations[burn:], actor_states, starts[burn:])
             actions = actions.view(target_q.shape)
             previous_actions = torch.cat((previous.view(1, *shape[1:]), actions[:-1]))
             mask = temporal_pair_mask(data.episode_starts[:, :, 0], burn)
-            logs.update(self._actor_update(states, actions, previous_actions, mask))
+            logs.update(self._actor_update(states, actions, previous_actions, mask, preactivations))
         return logs
 
     def learn(

@@ -53,5 +53,10 @@ runs:
      params: {<<: *decay100, n_steps: 5}, seeds: [0, 1], episodes: 60}
   - {name: nstep5-g995, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *decay100, n_steps: 5, gamma: 0.995}, seeds: [0, 1], episodes: 60}
+  # a loss on the actor's values before its tanh (preactivation_coef, not the paper's): with n-step targets the
+  # actors saturate (74-78 % of the outputs beyond +-0.99 in maddpg-nstep5-small) and one seed in three ends on
+  # an open-loop profile, where every gradient through the tanh vanishes; the loss's gradient 2 z does not
+  - {name: nstep5-preact, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay100, n_steps: 5, preactivation_coef: 0.05}, seeds: [0, 1], episodes: 60}
   - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
   - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
