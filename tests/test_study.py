@@ -32,7 +32,7 @@ from sb3_convection.experiments.study import (
     trial_checkpoint,
     trial_folder,
 )
-from sb3_convection.experiments.study_report import first_crossing, rolling_mean, write_report
+from sb3_convection.experiments.study_report import first_crossing, rolling_mean, saturated_fraction, write_report
 
 QUICK_ENV = {"episode_length": 4, "compile": False}
 TD3_PARAMS = {"learning_starts": 8, "buffer_size": 500, "noise_decay_episodes": 2, "policy_kwargs": "dict(net_arch=[32, 32])"}
@@ -107,6 +107,13 @@ def test_the_smoothness_measures_on_a_known_actuation():
     assert measured["temporal_jitter"] == pytest.approx(0.5)  # one of the two steps changes every segment by 1
     assert measured["a_rms"] == pytest.approx(0.5)
     assert late_mean(list(range(10))) == pytest.approx(8.5)  # the last 20 %: 8 and 9
+
+
+def test_the_saturated_fraction_of_an_evaluation():
+    actions = [[1.0, -0.995, 0.5], [0.0, 0.99, -1.0]]  # three of six beyond 0.99 in magnitude; 0.99 itself is not
+    assert saturated_fraction({"actions": actions}) == pytest.approx(0.5)
+    assert saturated_fraction({"actions": [[[0.2], [-1.0]]]}) == pytest.approx(0.5)  # multi-agent (N, 1) rows
+    assert saturated_fraction({"nu_late": 2.0}) is None
 
 
 def test_the_rolling_mean_and_the_first_crossing():
@@ -284,6 +291,7 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
     assert rows["td3-mlp"]["seeds"] == [0] and rows["td3-mlp"]["episodes"] == 48 and rows["td3-mlp"]["grid"] == "48x32"
     assert rows["zero"]["algo"] is None and rows["zero"]["eval_nu_late_median"] == pytest.approx(2.5464, abs=1e-3)
     assert rows["zero"]["salinity"] is None and "Salinity" not in (output / "summary.md").read_text()
+    assert rows["zero"]["eval_saturated_median"] == 0.0 and 0.0 <= rows["td3-mlp"]["eval_saturated_median"] <= 1.0
     for key in (
         "eval_nu_late_median",
         "eval_nu_late_min",

@@ -26,6 +26,8 @@ from torch import nn
 
 Tensor = torch.Tensor
 
+SATURATED = 0.99  # an actor output beyond this in magnitude counts as saturated (tanh' < 0.02 there)
+
 
 def zero_mean_loss(actions: Tensor) -> Tensor:
     return actions.mean(dim=-1).square().mean()
@@ -134,6 +136,7 @@ class ActionPenalties:
 
 
 __all__ = [
+    "SATURATED",
     "ActionPenalties",
     "energy_loss",
     "preactivation_loss",

@@ -36,7 +36,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.profiler import record_function
 
-from sb3_convection.common.action_losses import ActionPenalties, recorded_preactivations, squashing_layer
+from sb3_convection.common.action_losses import SATURATED, ActionPenalties, recorded_preactivations, squashing_layer
 from sb3_convection.common.buffers import SequenceReplayBuffer
 from sb3_convection.common.recurrent.collection import RecurrentCollectionMixin
 from sb3_convection.common.recurrent.windows import burn_in_actor, temporal_pair_mask, window_features
@@ -44,8 +44,6 @@ from sb3_convection.conv_td3.policies import CnnGruPolicy, CnnPolicy, MlpGruPoli
 
 Tensor = torch.Tensor
 SelfConvTD3 = TypeVar("SelfConvTD3", bound="ConvTD3")
-
-SATURATED = 0.99  # an actor output beyond this (before the env's constraints) counts as saturated in the logs
 
 
 class ConvTD3(RecurrentCollectionMixin, TD3):

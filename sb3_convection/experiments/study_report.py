@@ -31,6 +31,7 @@ matplotlib.use("Agg")  # files only
 
 import matplotlib.pyplot as plt
 
+from sb3_convection.common.action_losses import SATURATED
 from sb3_convection.envs.actuation import constrain_actions
 from sb3_convection.experiments.env_factory import task_of
 from sb3_convection.experiments.episodes import read_episodes
@@ -110,6 +111,7 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
     for a controller), ``seeds`` (finished), ``seeds_planned``, ``seeds_in_progress`` (seed: episodes done so
     far), ``episodes``, ``env_steps`` (median),
     ``eval_nu_late_median/min/max``, ``eval_nu_avg_median``, ``eval_rolls`` (final roll counts, per seed),
+    ``eval_saturated_median`` (the share of the evaluation's actions at the bounds, :func:`saturated_fraction`),
     ``episodes_to_2_0_median``, ``episodes_to_1_9_median``, ``hours_to_2_0_median``, ``hours_to_1_9_median``,
     ``wall_hours_median``, and over the last 50 training episodes (medians over seeds; the episodes-to and
     late-training figures include the trials in progress) ``late_nu_late``,
@@ -137,6 +139,7 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
         "eval_nu_late_max": float(np.max(late)) if late else None,
         "eval_nu_avg_median": float(np.median([value["nu_avg"] for value in evaluations])) if late else None,
         "eval_rolls": [value["final_rolls"] for value in evaluations],
+        "eval_saturated_median": _median([saturated_fraction(value) for value in evaluations]),
     }
     trained = [trial for trial in trials if trial["episodes"]]
     for threshold in THRESHOLDS:
@@ -156,6 +159,18 @@ def run_row(run: dict[str, Any], trials: list[dict[str, Any]]) -> dict[str, Any]
         ]  # NaN: not recorded
         row[f"late_{key}"] = float(np.median(values)) if values else None
     return row
+
+
+def saturated_fraction(evaluation: dict[str, Any]) -> float | None:
+    """The share of an evaluation episode's actions beyond ``SATURATED`` in magnitude (``None`` without actions).
+
+    The actions are the controller's outputs before the environment's constraints (zero mean, cap, smoothing):
+    for the TD3-style actors their tanh, whose gradient vanishes there.
+    """
+    actions = evaluation.get("actions")
+    if not actions:
+        return None
+    return float((np.abs(np.asarray(actions, dtype=np.float64)) > SATURATED).mean())
 
 
 def salinity_row(evaluations: list[dict[str, Any]]) -> dict[str, float | None] | None:
@@ -202,13 +217,14 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
         "min-max; seeds in progress are listed with the episodes they have done, and count in the training columns only.",
         "Episodes/hours to 2.0 and 1.9: the ten-episode rolling mean of the training episodes' Nu_late (median",
         "over seeds; - where the median seed never got there). Late training: means over the last 50 training episodes.",
+        "Eval saturated: the share of the evaluation's actions (before the env's constraints) beyond ±0.99.",
         "Critic Q, return G: the critic's mean value along the evaluation episode and the discounted returns that followed.",
         "",
     ]
     header = (
         "| run | algo | policy | seeds | episodes | eval Nu_late median [min, max] | eval Nu_avg | rolls | ep. to 2.0 | "
         "ep. to 1.9 | h to 2.0 | h to 1.9 | wall h | late Nu_late | late a_rms | late (a_j+1-a_j)² | late (a^t-a^t-1)² | "
-        "critic Q | return G | (Q-G)/G |"
+        "eval saturated | critic Q | return G | (Q-G)/G |"
     )
     for grid in sorted({row["grid"] for row in rows}, key=lambda g: -int(g.split("x")[0])):
         lines += [f"## Grid {grid}", "", header, "|" + "---|" * (header.count("|") - 1)]
@@ -238,6 +254,7 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                 _format(row["late_a_rms"]),
                 _format(row["late_spatial_roughness"]),
                 _format(row["late_temporal_jitter"]),
+                _format(row.get("eval_saturated_median"), 2),
                 _format(row["value_q_mean_median"], 2),
                 _format(row["value_return_mean_median"], 2),
                 _format(row["value_relative_bias_median"], 2),
