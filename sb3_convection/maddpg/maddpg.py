@@ -303,7 +303,8 @@ class MADDPG(ConvTD3):
         :param actions: the actor's joint actions ``(..., N)`` with ``B`` blocks in all.
         :param previous: the actor's joint actions at the neighbouring steps (temporal smoothness).
         :param mask: valid temporal pairs (windows).
-        :param preactivations: the actor's values before its tanh in the forwards of ``actions`` and ``previous``.
+        :param preactivations: the actor's values before its tanh in the forwards that computed ``actions`` (and,
+            feed-forward, ``previous``) with gradient.
         """
         with torch.no_grad(), record_function("update/critic_features_for_actor"):
             features = self.critic.encode(states)  # after the critic's step, as in TD3; no gradient to the trunk
