@@ -13,7 +13,7 @@ from sb3_convection.experiments.episodes import late_mean
 def test_a_shipped_controller_evaluates_to_its_cards_nusselt_number(name):
     card = pretrained.card(name)
     model = pretrained.load(name, device="cpu")
-    env = pretrained.make_env(name, compile=False)  # the card's figures come from the compiled solver: 1e-4 apart
+    env = pretrained.make_env(name)  # compiled, as the card's evaluation was (and a third of the eager time)
     evaluate = evaluate_multi_agent if card["env"] in MULTI_AGENT_ENVS else evaluate_controller
     episode = evaluate(env, model, n_episodes=1, seed=0)["episodes"][0]
     assert episode["length"] == card["evaluation_env_kwargs"]["episode_length"]
