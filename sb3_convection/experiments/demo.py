@@ -6,7 +6,7 @@
    units per episode) through the training command line (``python -m sb3_convection.train``) with the
    small-grid section of ``zoo_configs/conv_td3.yml`` and the short schedule of :data:`DEMO_OVERRIDES`;
 2. evaluates the trained policy for one episode beside the uncontrolled flow and the PD controller;
-3. evaluates a controller shipped with the package for the small grid (:mod:`sb3_convection.pretrained`,
+3. evaluates the best controller shipped with the package for the small grid (:mod:`sb3_convection.pretrained`,
    trained by the ``rbc_cpu`` study) for one of its 200-action episodes beside the uncontrolled flow and
    the PD controller over the same episode, where one is shipped;
 4. writes ``report.md`` and ``report.json`` (Nu in both normalisations, returns, timings) and the figures
@@ -71,11 +71,11 @@ SMALL_GRID_IDS = ("sb3_convection/RBCSmall-v0", "sb3_convection/RBCMarlSmall-v0"
 
 
 def shipped_controller_episode(output: Path, compile_solver: bool) -> dict[str, Any] | None:
-    """One evaluation episode of the first shipped small-grid controller beside zero and PD, with its figure."""
+    """One evaluation episode of the best shipped small-grid controller (lowest Nu_late) beside zero and PD."""
     names = [name for name in pretrained.list() if pretrained.card(name)["env"] in SMALL_GRID_IDS]
     if not names:
         return None
-    name = names[0]
+    name = min(names, key=lambda shipped: pretrained.card(shipped)["evaluation"]["nu_late"])
     card = pretrained.card(name)
     env_kwargs = {**card["evaluation_env_kwargs"], "compile": compile_solver}
     frame_stack = card["hyperparameters"].get("frame_stack")
