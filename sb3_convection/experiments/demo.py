@@ -72,11 +72,12 @@ SMALL_GRID_IDS = ("sb3_convection/RBCSmall-v0", "sb3_convection/RBCMarlSmall-v0"
 
 def shipped_controller_episode(output: Path, compile_solver: bool) -> dict[str, Any] | None:
     """One evaluation episode of the best shipped small-grid controller (lowest Nu_late) beside zero and PD."""
-    names = [name for name in pretrained.list() if pretrained.card(name)["env"] in SMALL_GRID_IDS]
-    if not names:
+    cards = {name: pretrained.card(name) for name in pretrained.list()}
+    small_grid = [name for name, card in cards.items() if card["env"] in SMALL_GRID_IDS]
+    if not small_grid:
         return None
-    name = min(names, key=lambda shipped: pretrained.card(shipped)["evaluation"]["nu_late"])
-    card = pretrained.card(name)
+    name = min(small_grid, key=lambda shipped: cards[shipped]["evaluation"]["nu_late"])
+    card = cards[name]
     env_kwargs = {**card["evaluation_env_kwargs"], "compile": compile_solver}
     frame_stack = card["hyperparameters"].get("frame_stack")
     episode = evaluate_on(card["env"], pretrained.load(name), env_kwargs, frame_stack, n_episodes=1, seed=0)

@@ -254,7 +254,7 @@ def summary_markdown(study: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                 _format(row["late_a_rms"]),
                 _format(row["late_spatial_roughness"]),
                 _format(row["late_temporal_jitter"]),
-                _format(row.get("eval_saturated_median"), 2),
+                _format(row["eval_saturated_median"], 2),
                 _format(row["value_q_mean_median"], 2),
                 _format(row["value_return_mean_median"], 2),
                 _format(row["value_relative_bias_median"], 2),
