@@ -1,6 +1,6 @@
-# Single-seed diagnostics of MADDPG CnnPolicy on the small grid (48 x 32, the paper's 200-action episodes):
+# Diagnostics of MADDPG and ConvTD3 CnnPolicy on the small grid (48 x 32, the paper's 200-action episodes):
 # each run changes one thing of the shipped section, to find why the paper's configuration does not keep the
-# Nu it reaches in its first learning episodes. Short budgets; runs stopped early are reported with the
+# Nu it reaches in its first learning episodes, and (the conv_td3-* runs) why stock TD3 beats ConvTD3. Short budgets; runs stopped early are reported with the
 # episodes they did (benchmarks/results/study/rbc_diagnostics/).
 study: rbc_diagnostics
 checkpoint_every: 10
@@ -9,6 +9,9 @@ evaluation: {episode_length: 200}
 x-small-grid: &small_env {episode_length: 200}
 x-decay-40: &decay40 {noise_decay_episodes: 40, learning_starts: 4000, buffer_size: 120000}
 x-decay-100: &decay100 {noise_decay_episodes: 100, learning_starts: 4000, buffer_size: 300000}
+# rbc_cpu.yml's single-agent schedule (its conv_td3-cnn-small row): noise 0.1 -> 0.01 over 100 episodes
+x-small-single: &small_single {noise_decay_episodes: 100, learning_starts: 1000, buffer_size: 30000, gradient_steps: -1,
+                               policy: CnnPolicy, policy_kwargs: null}
 x-no-action-losses: &no_action_losses {zero_mean_coef: 0.0, spatial_smoothness_coef: 0.0, temporal_smoothness_coef: 0.0, energy_coef: 0.0}
 
 runs:
@@ -58,5 +61,11 @@ runs:
   # an open-loop profile, where every gradient through the tanh vanishes; the loss's gradient 2 z does not
   - {name: nstep5-preact, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *decay100, n_steps: 5, preactivation_coef: 0.05}, seeds: [0, 1], episodes: 60}
+  # ConvTD3 (rbc_cpu's conv_td3-cnn-small: 2.306, 2.350, 2.507) against stock TD3 with the same trunk (2.202 x 3):
+  # the two differ by the auxiliary action losses and the gradient clipping; each is taken away in turn
+  - {name: conv_td3-noaux, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: [*small_single, *no_action_losses]}, seeds: [0, 1], episodes: 150}
+  - {name: conv_td3-noclip, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
+     params: {<<: *small_single, max_grad_norm: 100.0}, seeds: [0, 1], episodes: 150}
   - {name: zero, controller: zero, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
   - {name: pd, controller: pd, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env}
