@@ -1,7 +1,7 @@
 # Diagnostics of MADDPG and ConvTD3 CnnPolicy on the small grid (48 x 32, the paper's 200-action episodes):
 # each run changes one thing of the shipped section, to find why the paper's configuration does not keep the
-# Nu it reaches in its first learning episodes, and (the conv_td3-* runs) why stock TD3 beats ConvTD3. Short budgets; runs stopped early are reported with the
-# episodes they did (benchmarks/results/study/rbc_diagnostics/).
+# Nu it reaches in its first learning episodes, and (the conv_td3-* runs) why stock TD3 beats ConvTD3. Short
+# budgets; runs stopped early are reported with the episodes they did (benchmarks/results/study/rbc_diagnostics/).
 study: rbc_diagnostics
 checkpoint_every: 10
 evaluation: {episode_length: 200}
