@@ -26,6 +26,10 @@ runs:
      seeds: [0], episodes: 150}
   - {name: sac-cnn-paper, algo: sac, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: *flow_cnn},
      seeds: [0], episodes: 150}
+  # the small grid's best MADDPG row and strongest stock row, on the paper's grid
+  - {name: maddpg-nstep5-paper, algo: maddpg, env: sb3_convection/RBCMarl-v0, params: {n_steps: 5}, seeds: [0, 1, 2],
+     episodes: 150}
+  - {name: td3-mlp-paper, algo: td3, env: sb3_convection/RBC-v0, seeds: [0, 1, 2], episodes: 150}
   - {name: zero-paper, controller: zero, env: sb3_convection/RBC-v0}
   - {name: pd-paper, controller: pd, env: sb3_convection/RBC-v0}
   # ---------------------------------------------------------------- small grid, 48 x 32
