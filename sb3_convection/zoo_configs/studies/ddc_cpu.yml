@@ -1,7 +1,7 @@
 # The paper's salt-finger case (section 7) on a 2-core CPU, sized to finish in about two hours on one core:
 # MADDPG on DDCMarl-v0 (128 x 512, 8 wall segments, maximise Nu) with its shipped config section but the
-# feed-forward CnnPolicy, two seeds of 8 episodes each (1,600 actions: the first 2 of random actions, then 6
-# learning), one trial per core.
+# feed-forward CnnPolicy, three seeds of 8 episodes each (1,600 actions: the first 2 of random actions, then 6
+# learning), one trial per core: about the six hours of one core the case was given.
 # The paper's GRU actor does not fit: a gradient step takes 4.9 s with it against 0.46 s with CnnPolicy
 # (one thread, the other core busy), and the replay buffer (0.7 MB per flow step) is too large to carry a
 # run over to a later machine. With a trial on each core a learning episode took 12.5 minutes here (its
@@ -14,7 +14,7 @@ checkpoint_every: 2
 evaluation: {episode_length: 200, value_check: false}
 
 runs:
-  - {name: maddpg-cnn, algo: maddpg, env: sb3_convection/DDCMarl-v0, params: {policy: CnnPolicy}, seeds: [0, 1],
+  - {name: maddpg-cnn, algo: maddpg, env: sb3_convection/DDCMarl-v0, params: {policy: CnnPolicy}, seeds: [0, 1, 2],
      episodes: 8}
   - {name: zero, controller: zero, env: sb3_convection/DDC-v0}
   - {name: pd, controller: pd, env: sb3_convection/DDC-v0}
