@@ -52,8 +52,10 @@ runs:
   - {name: maddpg-nstep5-mixed-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
      env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/four_and_two_rolls_48x32.pt},
      params: {<<: *small_marl, n_steps: 5}, evaluation: {env_kwargs: {baseline: null}}, seeds: [0, 1, 2], episodes: 150}
+  # 100 episodes, so that a trial fits two hours of a core (study plan here: 2.45 hours for 150); the paper's
+  # recurrent MADDPG passes a rolling Nu_late of 1.9 at episode 49
   - {name: maddpg-gru-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
-     params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 150}
+     params: {<<: *small_marl, policy: CnnGruPolicy}, seeds: [0, 1, 2], episodes: 100}
   - {name: maddpg-stack4-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *small_marl, frame_stack: 4}, seeds: [0, 1, 2], episodes: 150}
   - {name: maddpg-wide-small, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
