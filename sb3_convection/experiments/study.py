@@ -84,7 +84,7 @@ EVALUATION_KEYS = ("episode_length", "value_check", "env_kwargs")
 # value_check: the critic against the returns (experiments.value_check), three episodes more of simulation;
 # env_kwargs: the evaluation's environment keywords over the training's
 DEFAULT_EVALUATION = {"episode_length": 200, "value_check": True, "env_kwargs": {}}
-IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip", "running.json")
+IGNORED_OUTPUTS = ("ray/", "checkpoints/", "*.zip", "running.json", "*.partial")
 
 
 @dataclass(frozen=True)
@@ -550,7 +550,9 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    partial = path.with_suffix(".json.partial")
+    """Write ``path`` whole or not at all. Processes that share a study's folder (on one machine or a cluster's
+    shared storage) write partial files of their own: with one shared name, one could move another's away."""
+    partial = path.with_name(f".{path.name}.{socket.gethostname()}.{os.getpid()}.partial")
     partial.write_text(json.dumps(data, indent=1, default=_json_default))
     os.replace(partial, path)
 
