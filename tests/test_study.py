@@ -311,7 +311,7 @@ def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(
         "fields_48x32.png",
     }
     assert "td3-mlp" in (output / "summary.md").read_text()
-    assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip", "running.json"]
+    assert (output / ".gitignore").read_text().split() == ["ray/", "checkpoints/", "*.zip", "running.json", "*.partial"]
 
 
 def test_the_report_of_a_double_diffusive_study_has_its_salinity_statistics(tmp_path):
