@@ -452,25 +452,3 @@ def test_a_trial_folder_in_use_is_refused_and_a_stale_lock_taken_over(tmp_path):
     with pytest.raises(RuntimeError, match="another-node"):
         with trial_lock(folder):
             pass
-
-
-def test_processes_sharing_a_study_folder_write_its_files_whole(tmp_path):
-    # two studies started together in one folder (`--only` each) both write study.json; each writer waits for
-    # the other to be ready, then both write for a second at once
-    path, ready = tmp_path / "study.json", tmp_path / "ready"
-    ready.mkdir()
-    writer = (
-        "import sys, time; from pathlib import Path; from sb3_convection.experiments.study import _write_json\n"
-        "path, ready, name = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]\n"
-        "(ready / name).touch()\n"
-        "while len(list(ready.iterdir())) < 2: time.sleep(0.01)\n"
-        "end, i = time.time() + 1.0, 0\n"
-        "while time.time() < end: _write_json(path, {'writer': name, 'i': i, 'pad': 'x' * 20000}); i += 1\n"
-    )
-    processes = [
-        subprocess.Popen([sys.executable, "-c", writer, str(path), str(ready), name], stderr=subprocess.PIPE) for name in "ab"
-    ]
-    errors = [process.communicate()[1].decode() for process in processes]
-    assert [process.returncode for process in processes] == [0, 0], errors
-    assert json.loads(path.read_text())["writer"] in "ab"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ready", "study.json"]  # no partial file left

@@ -76,6 +76,7 @@ from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
 from sb3_convection.experiments.value_check import critic_value_check
+from sb3_convection.file_utils import write_atomically
 
 CONTROLLERS = ("zero", "pd")
 STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
@@ -550,11 +551,9 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write ``path`` whole or not at all. Processes that share a study's folder (on one machine or a cluster's
-    shared storage) write partial files of their own: with one shared name, one could move another's away."""
-    partial = path.with_name(f".{path.name}.{socket.gethostname()}.{os.getpid()}.partial")
-    partial.write_text(json.dumps(data, indent=1, default=_json_default))
-    os.replace(partial, path)
+    """Write ``path`` whole or not at all, even while other processes sharing the study's folder write it."""
+    text = json.dumps(data, indent=1, default=_json_default)
+    write_atomically(path, lambda partial: partial.write_text(text))
 
 
 def _json_default(value: Any) -> Any:

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sb3_convection.file_utils import write_atomically
 from sb3_convection.physics.config import FlowConfig, config_from_dict
 from sb3_convection.physics.grid import cell_centres_x, cell_centres_y, face_positions_x, face_positions_y
 
@@ -239,9 +240,7 @@ class FlowState:
             "config": config.to_dict(),
             "tensors": {k: None if t is None else t.detach().cpu() for k, t in self._tensor_fields().items()},
         }
-        temporary = f"{os.fspath(path)}.tmp"
-        torch.save(payload, temporary)
-        os.replace(temporary, path)
+        write_atomically(path, lambda partial: torch.save(payload, partial))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], config: FlowConfig | None = None) -> tuple[FlowState, FlowConfig]:
