@@ -2,7 +2,9 @@
 
     python -m sb3_convection.study plan FILE [--only RUN ...]
     python -m sb3_convection.study run FILE --output DIR [--address auto] [--resume] [--only RUN ...]
+        [--seeds SEED ...] [--max-concurrent N] [--device DEVICE]
     python -m sb3_convection.study report DIR
+    python -m sb3_convection.study ship DIR --run RUN --name NAME [--seed SEED]
 
 A study is a YAML file (the shipped ones are in ``sb3_convection/zoo_configs/studies/``; ``FILE`` may name
 one of them, e.g. ``rbc_cpu.yml``)::
@@ -43,8 +45,8 @@ installed; ``DIR`` must be on storage all nodes share). A trial saves a checkpoi
 exploration schedule, episode count, random states; :mod:`~sb3_convection.experiments.checkpoints`) every
 ``checkpoint_every`` episodes through Ray Tune; ``run --resume`` continues an interrupted study, restarting
 its unfinished trials from their checkpoints, and gives the same models and records as an uninterrupted
-run. Trials whose ``evaluation.json`` exists are finished and skipped, so a study can also be completed over
-several sittings from its committed results alone. Ray's own files and the checkpoints go to
+run. Trials whose ``evaluation.json`` exists are finished and skipped, so a study can also be completed
+in several runs, on several machines, from its committed results alone. Ray's own files and the checkpoints go to
 ``DIR/ray`` and ``DIR/checkpoints`` (``DIR/.gitignore`` keeps them, and the models, out of version control).
 """
 

@@ -1,10 +1,10 @@
 # The paper's salt-finger case (section 7) on a 2-core CPU, sized to finish in about two hours on one core:
 # MADDPG on DDCMarl-v0 (128 x 512, 8 wall segments, maximise Nu) with its shipped config section but the
 # feed-forward CnnPolicy, three seeds of 8 episodes each (1,600 actions: the first 2 of random actions, then 6
-# learning), one trial per core: about the six hours of one core the case was given.
+# learning), one trial per core: about six hours of one core in all.
 # The paper's GRU actor does not fit: a gradient step takes 4.9 s with it against 0.46 s with CnnPolicy
-# (one thread, the other core busy), and the replay buffer (0.7 MB per flow step) is too large to carry a
-# run over to a later machine. With a trial on each core a learning episode took 12.5 minutes here (its
+# (one thread, the other core busy), and the replay buffer (0.7 MB per flow step) is too large to keep beside
+# the committed results, so a trial must finish on the machine that starts it. With a trial on each core a learning episode took 12.5 minutes here (its
 # 200 actions of simulation and 200 updates), so 8 episodes are what about two hours allow.
 # Beside it the uncontrolled flow and the PD controller, evaluated from the shipped baseline state (u, T
 # spun up, the salty-bottom layer inserted at t = 0). Results in benchmarks/results/study/ddc_cpu/.

@@ -1,4 +1,4 @@
-# What a 2-core CPU completes (run over several sittings; results in benchmarks/results/study/rbc_cpu/):
+# What a 2-core CPU completes (in trials of up to about two hours; results in benchmarks/results/study/rbc_cpu/):
 # the paper's grid for the feed-forward configurations and the strongest stock baselines, and the small
 # grid (48 x 32) for all six paper configurations and all stock baselines, 3 seeds each at equal
 # environment-step budgets. Every run trains its algorithm's shipped config section with the overrides
