@@ -4,8 +4,9 @@
 # learning), one trial per core: about six hours of one core in all.
 # The paper's GRU actor does not fit: a gradient step takes 4.9 s with it against 0.46 s with CnnPolicy
 # (one thread, the other core busy), and the replay buffer (0.7 MB per flow step) is too large to keep beside
-# the committed results, so a trial must finish on the machine that starts it. With a trial on each core a learning episode took 12.5 minutes here (its
-# 200 actions of simulation and 200 updates), so 8 episodes are what about two hours allow.
+# the committed results, so a trial must finish on the machine that starts it. With a trial on each core a
+# learning episode took 12.5 minutes here (its 200 actions of simulation and 200 updates), so 8 episodes are
+# what about two hours allow.
 # Beside it the uncontrolled flow and the PD controller, evaluated from the shipped baseline state (u, T
 # spun up, the salty-bottom layer inserted at t = 0). Results in benchmarks/results/study/ddc_cpu/.
 study: ddc_cpu
