@@ -413,6 +413,18 @@ def test_a_shipped_controller_loads_with_its_card_and_evaluates(tmp_path, monkey
     assert card["seed"] == int(np.argmin(evaluations)) and card["evaluation"]["nu_late"] == min(evaluations)
     assert pretrained.list() == ["tiny-td3"] and card["algo"] == "td3" and card["evaluation_env_kwargs"]["episode_length"] == 6
     assert isinstance(pretrained.load("tiny-td3"), TD3)
+    shipped = (tmp_path / "models" / "tiny-td3.zip").read_bytes()
+
+    def copy_half_then_fail(source, destination):
+        Path(destination).write_bytes(Path(source).read_bytes()[:100])
+        raise OSError("disk full")
+
+    with monkeypatch.context() as patch:  # shipping again, cut halfway, leaves the shipped controller whole
+        patch.setattr(study_module.shutil, "copyfile", copy_half_then_fail)
+        with pytest.raises(OSError, match="disk full"):
+            ship(output, "td3-mlp", "tiny-td3", destination=tmp_path / "models")
+    assert (tmp_path / "models" / "tiny-td3.zip").read_bytes() == shipped
+    assert sorted(p.name for p in (tmp_path / "models").iterdir()) == ["tiny-td3.json", "tiny-td3.zip"]
     result = evaluate_main(["--pretrained", "tiny-td3", "-o", str(tmp_path / "eval.json")])
     assert result["mean_nusselt"] == pytest.approx(card["evaluation"]["nu_avg"], rel=1e-6)  # deterministic: the same episode
     with pytest.raises(ValueError, match="no pretrained controller"):

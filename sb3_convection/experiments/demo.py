@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import torch
 
+from sb3_convection.file_utils import write_atomically
 from sb3_convection import pretrained
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
@@ -175,9 +176,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "shipped_controller": shipped,
         "figures": [str(figure) for figure in figures],
     }
-    (args.output / "report.json").write_text(json.dumps(summary, indent=2) + "\n")
     report = markdown_report(summary)
-    (args.output / "report.md").write_text(report + "\n")
+    for file_name, text in {"report.json": json.dumps(summary, indent=2), "report.md": report}.items():
+        write_atomically(args.output / file_name, lambda partial, text=text: partial.write_text(text + "\n"))
     print(report)
     return summary
 

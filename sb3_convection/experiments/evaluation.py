@@ -35,6 +35,7 @@ import yaml
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import set_random_seed
 
+from sb3_convection.file_utils import write_atomically
 from sb3_convection.experiments.config import ALGORITHMS, StoreDict, algorithm_class, plain_text, user_errors
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, evaluate_on, is_convection_env
 from sb3_convection.experiments.training import env_folder_name, latest_run_id
@@ -215,7 +216,8 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def write_evaluation(result: dict[str, Any], output: Path, note: str = "") -> None:
     """Write an evaluation's metrics to ``output`` (JSON) and print their summary, with ``note`` after it."""
     output.parent.mkdir(parents=True, exist_ok=True)
-    output.write_text(json.dumps(result, indent=1))
+    text = json.dumps(result, indent=1)
+    write_atomically(output, lambda partial: partial.write_text(text))
     print(
         f"return {result['return']:.4f}, mean Nu {result['mean_nusselt']:.4f} (paper, H), "
         f"final Nu {result['final_nusselt']:.4f}, mean Nu {result['mean_nusselt_depth']:.4f} (depth){note}; wrote {output}"

@@ -547,7 +547,8 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
     }
     destination = Path(destination) if destination is not None else models_folder()
     destination.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(folder / "model.zip", destination / f"{name}.zip")
+    # a copy cut halfway would leave a corrupt controller in the package
+    write_atomically(destination / f"{name}.zip", lambda partial: shutil.copyfile(folder / "model.zip", partial))
     _write_json(destination / f"{name}.json", card)
     return destination / f"{name}.zip"
 

@@ -31,6 +31,7 @@ matplotlib.use("Agg")  # files only
 
 import matplotlib.pyplot as plt
 
+from sb3_convection.file_utils import write_atomically
 from sb3_convection.common.action_losses import SATURATED
 from sb3_convection.envs.actuation import constrain_actions
 from sb3_convection.experiments.env_factory import task_of
@@ -358,8 +359,9 @@ def write_report(output: Path) -> dict[str, Any]:
     study, runs = load_study_results(output)
     rows = [run_row(entry["run"], entry["trials"]) for entry in runs]
     summary = {"study": study["study"], "rows": rows}
-    (output / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (output / "summary.md").write_text(summary_markdown(study, rows))
+    texts = {"summary.json": json.dumps(summary, indent=1) + "\n", "summary.md": summary_markdown(study, rows)}
+    for file_name, text in texts.items():
+        write_atomically(output / file_name, lambda partial, text=text: partial.write_text(text))
     figures = output / "figures"
     figures.mkdir(exist_ok=True)
     for grid in sorted({row["grid"] for row in rows}):

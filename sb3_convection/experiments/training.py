@@ -70,6 +70,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_convection.file_utils import write_atomically
 from sb3_convection.experiments.checkpoints import (
     BUFFER_FILE,
     MODEL_FILE,
@@ -262,7 +263,8 @@ def train(args: argparse.Namespace, command: str = "") -> Path | None:
 
     def copy_checkpoint_model(directory: Path, counters: dict[str, Any]) -> None:
         # rl-zoo3's names, which evaluate --load-checkpoint finds
-        shutil.copyfile(directory / MODEL_FILE, save_path / f"rl_model_{model.num_timesteps}_steps.zip")
+        numbered_copy = save_path / f"rl_model_{model.num_timesteps}_steps.zip"
+        write_atomically(numbered_copy, lambda partial: shutil.copyfile(directory / MODEL_FILE, partial))
 
     # frequencies count VecEnv rows, as in rl-zoo3 (num_envs per step)
     checkpoints = CheckpointCallback(
@@ -308,7 +310,8 @@ def train(args: argparse.Namespace, command: str = "") -> Path | None:
         if eval_env is not None:
             eval_env.close()
     if checkpoints.stopped:  # the model as checkpointed, not as it is one (discarded) step later
-        shutil.copyfile(save_path / "checkpoint" / MODEL_FILE, save_path / f"{env_name}.zip")
+        model_copy = save_path / f"{env_name}.zip"
+        write_atomically(model_copy, lambda partial: shutil.copyfile(save_path / "checkpoint" / MODEL_FILE, partial))
         print(
             f"interrupted at {model.num_timesteps} timesteps: saved {save_path / 'checkpoint'} and {save_path / env_name}.zip"
         )
