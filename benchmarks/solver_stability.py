@@ -32,7 +32,9 @@ Recorded per environment, every step (through the solver's own flow measures) or
 Cost: at Ra = 1e4 on 96x64, compiled, B = 1 and 8, the default against the former limit (the smaller of
 the Courant step at 1.25 and the x-Fourier step at 0.2, kept while within 10 %, from the maximum speeds, with
 no bounds guard: :class:`FormerLimit`), configurations taking turns sample by sample (15 time units of random
-actions each), medians.
+actions each), medians. The time ratio is that of the process's CPU time (one thread): on a shared machine the
+wall time also counts the moments another process held the core (two identical configurations of one run, on
+a loaded machine, differed by 9 % in wall time and by 0.1 % in CPU time); both times are recorded.
 """
 
 from __future__ import annotations
@@ -308,18 +310,18 @@ def cost_comparison(quick: bool, seed: int) -> dict:
             solver = kind(config, batch, dtype=torch.float32, compile=True, state=load_baseline(config))
             solvers[(batch, name)] = (solver, torch.Generator().manual_seed(seed))
 
-    def sample(key: tuple[int, str], n_actions: int) -> tuple[float, int]:
+    def sample(key: tuple[int, str], n_actions: int) -> tuple[float, float, int]:
         solver, generator = solvers[key]
-        steps, start = 0, time.perf_counter()
+        steps, start, cpu_start = 0, time.perf_counter(), time.process_time()
         for _ in range(n_actions):
             actions = torch.rand(solver.batch_size, N_SEGMENTS, generator=generator, dtype=torch.float64) * 2 - 1
             solver.set_bottom_temperature(config.t_bottom + actuation(actions))
             steps += solver.advance(ACTION_TIME)
-        return time.perf_counter() - start, steps
+        return time.perf_counter() - start, time.process_time() - cpu_start, steps
 
     for key in solvers:
         sample(key, 2)  # compilation and warm-up
-    samples: dict[tuple[int, str], list[tuple[float, int]]] = {key: [] for key in solvers}
+    samples: dict[tuple[int, str], list[tuple[float, float, int]]] = {key: [] for key in solvers}
     for _ in range(rounds):
         for key in solvers:
             samples[key].append(sample(key, sample_actions))
@@ -327,13 +329,16 @@ def cost_comparison(quick: bool, seed: int) -> dict:
         row = {}
         for name in ("former", "default"):
             taken = samples[(batch, name)]
-            seconds = statistics.median(s for s, _ in taken)
+            per_episode_per_env = 300.0 / (batch * sample_actions * ACTION_TIME)
             row[name] = {
-                "seconds_per_episode_per_env": seconds / batch * 300.0 / (sample_actions * ACTION_TIME),
-                "steps_per_time_unit": sum(n for _, n in taken) / (len(taken) * sample_actions * ACTION_TIME),
+                "seconds_per_episode_per_env": statistics.median(s for s, _, _ in taken) * per_episode_per_env,
+                "cpu_seconds_per_episode_per_env": statistics.median(c for _, c, _ in taken) * per_episode_per_env,
+                "steps_per_time_unit": sum(n for _, _, n in taken) / (len(taken) * sample_actions * ACTION_TIME),
                 "compiled": solvers[(batch, name)][0].compiled,
             }
-        row["time_ratio"] = row["default"]["seconds_per_episode_per_env"] / row["former"]["seconds_per_episode_per_env"]
+        cpu = "cpu_seconds_per_episode_per_env"
+        row["time_ratio"] = row["default"][cpu] / row["former"][cpu]
+        row["wall_time_ratio"] = row["default"]["seconds_per_episode_per_env"] / row["former"]["seconds_per_episode_per_env"]
         row["steps_ratio"] = row["default"]["steps_per_time_unit"] / row["former"]["steps_per_time_unit"]
         results[f"B{batch}"] = row
     return {"rounds": rounds, "sample_time_units": sample_actions * ACTION_TIME, "by_batch": results, "load": load}
@@ -408,17 +413,20 @@ def cost_table(cost: dict) -> str:
     for batch, row in cost["by_batch"].items():
         for name in ("former", "default"):
             figures = row[name]
-            ratios = (f"{row['time_ratio']:.3f}", f"{row['steps_ratio']:.3f}") if name == "default" else (1, 1)
+            ratios = ("time_ratio", "wall_time_ratio", "steps_ratio")
+            ratios = tuple(f"{row[key]:.3f}" for key in ratios) if name == "default" else (1, 1, 1)
             rows.append(
                 (
                     batch[1:],
                     name,
+                    f"{figures['cpu_seconds_per_episode_per_env']:.2f}",
                     f"{figures['seconds_per_episode_per_env']:.2f}",
                     f"{figures['steps_per_time_unit']:.1f}",
                     *ratios,
                 )
             )
-    lines += markdown_table(["B", "limit", "s / episode / env", "steps / time unit", "time ratio", "steps ratio"], rows)
+    header = ["B", "limit", "CPU s / episode / env", "wall s / episode / env", "steps / time unit", "time ratio (CPU)"]
+    lines += markdown_table([*header, "wall-time ratio", "steps ratio"], rows)
     load = ", ".join(f"{value:.1f}" for value in cost["load"])
     lines += ["", f"Load average (1, 5, 15 min) at the start: {load} on {os.cpu_count()} cores"]
     return "\n".join(lines)
