@@ -34,7 +34,9 @@ the Courant step at 1.25 and the x-Fourier step at 0.2, kept while within 10 %, 
 no bounds guard: :class:`FormerLimit`), configurations taking turns sample by sample (15 time units of random
 actions each), medians. The time ratio is that of the process's CPU time (one thread): on a shared machine the
 wall time also counts the moments another process held the core (two identical configurations of one run, on
-a loaded machine, differed by 9 % in wall time and by 0.1 % in CPU time); both times are recorded.
+a loaded machine, differed by 9 % in wall time and by 0.1 % in CPU time); both times are recorded. Runs at
+different times still scatter: four runs on a shared 2-core machine gave time ratios of 1.18-1.47 at B = 1 and
+1.28-1.53 at B = 8, while the step ratios do not depend on the load.
 """
 
 from __future__ import annotations
