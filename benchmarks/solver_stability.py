@@ -329,9 +329,9 @@ def cost_comparison(quick: bool, seed: int) -> dict:
             samples[key].append(sample(key, sample_actions))
     for batch in (1, 8):
         row = {}
+        per_episode_per_env = 300.0 / (batch * sample_actions * ACTION_TIME)
         for name in ("former", "default"):
             taken = samples[(batch, name)]
-            per_episode_per_env = 300.0 / (batch * sample_actions * ACTION_TIME)
             row[name] = {
                 "seconds_per_episode_per_env": statistics.median(s for s, _, _ in taken) * per_episode_per_env,
                 "cpu_seconds_per_episode_per_env": statistics.median(c for _, c, _ in taken) * per_episode_per_env,
@@ -415,8 +415,8 @@ def cost_table(cost: dict) -> str:
     for batch, row in cost["by_batch"].items():
         for name in ("former", "default"):
             figures = row[name]
-            ratios = ("time_ratio", "wall_time_ratio", "steps_ratio")
-            ratios = tuple(f"{row[key]:.3f}" for key in ratios) if name == "default" else (1, 1, 1)
+            ratio_keys = ("time_ratio", "wall_time_ratio", "steps_ratio")
+            ratios = tuple(f"{row[key]:.3f}" for key in ratio_keys) if name == "default" else (1, 1, 1)
             rows.append(
                 (
                     batch[1:],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 from collections.abc import Callable
 from pathlib import Path
@@ -28,3 +29,13 @@ def write_atomically(path: str | os.PathLike[str], write: Callable[[Path], objec
     except BaseException:
         partial.unlink(missing_ok=True)
         raise
+
+
+def write_text_atomically(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (see :func:`write_atomically`)."""
+    write_atomically(path, lambda partial: partial.write_text(text))
+
+
+def copy_atomically(source: str | os.PathLike[str], destination: str | os.PathLike[str]) -> None:
+    """Copy ``source`` onto ``destination`` whole or not at all (see :func:`write_atomically`)."""
+    write_atomically(destination, lambda partial: shutil.copyfile(source, partial))

@@ -26,7 +26,6 @@ from typing import Any
 import gymnasium as gym
 import torch
 
-from sb3_convection.file_utils import write_atomically
 from sb3_convection import pretrained
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import PDController, RBCEnv, ZeroController, evaluate_controller
@@ -35,6 +34,7 @@ from sb3_convection.experiments.config import shipped_config
 from sb3_convection.experiments.env_factory import evaluate_on
 from sb3_convection.experiments.episodes import late_mean
 from sb3_convection.experiments.plots import plot_learning_curve, plot_temperature_field, plot_time_series, read_monitor
+from sb3_convection.file_utils import write_text_atomically
 
 ENV_ID = "sb3_convection/RBCSmall-v0"
 # a schedule short enough for a laptop CPU: the feed-forward policy, 8 environments in one solver batch,
@@ -177,8 +177,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "figures": [str(figure) for figure in figures],
     }
     report = markdown_report(summary)
-    for file_name, text in {"report.json": json.dumps(summary, indent=2), "report.md": report}.items():
-        write_atomically(args.output / file_name, lambda partial, text=text: partial.write_text(text + "\n"))
+    write_text_atomically(args.output / "report.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomically(args.output / "report.md", report + "\n")
     print(report)
     return summary
 

@@ -35,10 +35,10 @@ import yaml
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.utils import set_random_seed
 
-from sb3_convection.file_utils import write_atomically
 from sb3_convection.experiments.config import ALGORITHMS, StoreDict, algorithm_class, plain_text, user_errors
 from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, evaluate_on, is_convection_env
 from sb3_convection.experiments.training import env_folder_name, latest_run_id
+from sb3_convection.file_utils import write_text_atomically
 
 # algorithms whose policy has no distribution to sample from
 DETERMINISTIC_ACTORS = ("td3", "conv_td3", "maddpg")
@@ -216,8 +216,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
 def write_evaluation(result: dict[str, Any], output: Path, note: str = "") -> None:
     """Write an evaluation's metrics to ``output`` (JSON) and print their summary, with ``note`` after it."""
     output.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(result, indent=1)
-    write_atomically(output, lambda partial: partial.write_text(text))
+    write_text_atomically(output, json.dumps(result, indent=1))
     print(
         f"return {result['return']:.4f}, mean Nu {result['mean_nusselt']:.4f} (paper, H), "
         f"final Nu {result['final_nusselt']:.4f}, mean Nu {result['mean_nusselt_depth']:.4f} (depth){note}; wrote {output}"

@@ -78,7 +78,7 @@ from sb3_convection.experiments.env_factory import MULTI_AGENT_ENVS, agents_per_
 from sb3_convection.experiments.episodes import EpisodeCsv, EpisodeMetricsCallback, late_mean, read_episodes
 from sb3_convection.experiments.training import setup_training
 from sb3_convection.experiments.value_check import critic_value_check
-from sb3_convection.file_utils import write_atomically
+from sb3_convection.file_utils import copy_atomically, write_text_atomically
 
 CONTROLLERS = ("zero", "pd")
 STUDY_KEYS = ("study", "description", "checkpoint_every", "evaluation", "runs")
@@ -548,7 +548,7 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
     destination = Path(destination) if destination is not None else models_folder()
     destination.mkdir(parents=True, exist_ok=True)
     # a copy cut halfway would leave a corrupt controller in the package
-    write_atomically(destination / f"{name}.zip", lambda partial: shutil.copyfile(folder / "model.zip", partial))
+    copy_atomically(folder / "model.zip", destination / f"{name}.zip")
     _write_json(destination / f"{name}.json", card)
     return destination / f"{name}.zip"
 
@@ -556,7 +556,7 @@ def ship(output: Path, run_name: str, name: str, seed: int | None = None, destin
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     """Write ``path`` whole or not at all, even while other processes sharing the study's folder write it."""
     text = json.dumps(data, indent=1, default=_json_default)
-    write_atomically(path, lambda partial: partial.write_text(text))
+    write_text_atomically(path, text)
 
 
 def _json_default(value: Any) -> Any:

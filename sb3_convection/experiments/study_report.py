@@ -31,11 +31,11 @@ matplotlib.use("Agg")  # files only
 
 import matplotlib.pyplot as plt
 
-from sb3_convection.file_utils import write_atomically
 from sb3_convection.common.action_losses import SATURATED
 from sb3_convection.envs.actuation import constrain_actions
 from sb3_convection.experiments.env_factory import task_of
 from sb3_convection.experiments.episodes import read_episodes
+from sb3_convection.file_utils import write_text_atomically
 
 ROLLING = 10  # episodes of the rolling mean (the paper's training figures)
 THRESHOLDS = (2.0, 1.9)
@@ -359,9 +359,8 @@ def write_report(output: Path) -> dict[str, Any]:
     study, runs = load_study_results(output)
     rows = [run_row(entry["run"], entry["trials"]) for entry in runs]
     summary = {"study": study["study"], "rows": rows}
-    texts = {"summary.json": json.dumps(summary, indent=1) + "\n", "summary.md": summary_markdown(study, rows)}
-    for file_name, text in texts.items():
-        write_atomically(output / file_name, lambda partial, text=text: partial.write_text(text))
+    write_text_atomically(output / "summary.json", json.dumps(summary, indent=1) + "\n")
+    write_text_atomically(output / "summary.md", summary_markdown(study, rows))
     figures = output / "figures"
     figures.mkdir(exist_ok=True)
     for grid in sorted({row["grid"] for row in rows}):

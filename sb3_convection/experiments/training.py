@@ -70,7 +70,6 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_convection.file_utils import write_atomically
 from sb3_convection.experiments.checkpoints import (
     BUFFER_FILE,
     MODEL_FILE,
@@ -91,6 +90,7 @@ from sb3_convection.experiments.config import (
 )
 from sb3_convection.experiments.env_factory import agents_per_flow, check_env_kwargs, make_env
 from sb3_convection.experiments.zoo import zoo_train
+from sb3_convection.file_utils import copy_atomically
 
 
 def env_folder_name(env_id: str) -> str:
@@ -263,8 +263,7 @@ def train(args: argparse.Namespace, command: str = "") -> Path | None:
 
     def copy_checkpoint_model(directory: Path, counters: dict[str, Any]) -> None:
         # rl-zoo3's names, which evaluate --load-checkpoint finds
-        numbered_copy = save_path / f"rl_model_{model.num_timesteps}_steps.zip"
-        write_atomically(numbered_copy, lambda partial: shutil.copyfile(directory / MODEL_FILE, partial))
+        copy_atomically(directory / MODEL_FILE, save_path / f"rl_model_{model.num_timesteps}_steps.zip")
 
     # frequencies count VecEnv rows, as in rl-zoo3 (num_envs per step)
     checkpoints = CheckpointCallback(
@@ -310,8 +309,7 @@ def train(args: argparse.Namespace, command: str = "") -> Path | None:
         if eval_env is not None:
             eval_env.close()
     if checkpoints.stopped:  # the model as checkpointed, not as it is one (discarded) step later
-        model_copy = save_path / f"{env_name}.zip"
-        write_atomically(model_copy, lambda partial: shutil.copyfile(save_path / "checkpoint" / MODEL_FILE, partial))
+        copy_atomically(save_path / "checkpoint" / MODEL_FILE, save_path / f"{env_name}.zip")
         print(
             f"interrupted at {model.num_timesteps} timesteps: saved {save_path / 'checkpoint'} and {save_path / env_name}.zip"
         )
