@@ -37,6 +37,8 @@ independent simulations that only share the tensor operations.
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import logging
 import math
 import warnings
@@ -228,8 +230,9 @@ class BoussinesqSolver:
             # on CPU, a C++ wrapper around the generated kernels instead of a Python one: cheaper steps for a
             # longer first compile (measured in docs/physics.md); elsewhere it is unmeasured
             options = {"cpp_wrapper": self.device.type == "cpu"}
-            self._plan_function = torch.compile(self._first_plan, dynamic=False, options=options)
-            self._physics_function = torch.compile(self._masked_step, dynamic=False, options=options)
+            compile_step = functools.partial(torch.compile, dynamic=False, options=options, **_RECOMPILE_LIMIT)
+            self._plan_function = compile_step(self._first_plan)
+            self._physics_function = compile_step(self._masked_step)
 
     def __getstate__(self) -> dict:
         # compiled graphs do not pickle (copies of environments are made by pickling); they are rebuilt
@@ -810,6 +813,11 @@ class BoussinesqSolver:
         return SimulationDiverged(indices, times, "; ".join(reasons), fields)
 
 
+# Every solver's compiled step shares one cache of graphs, one per configuration, batch size, dtype and device
+# met in the process (solvers of the same ones share a graph). Past torch's default of 8 graphs a function runs
+# eagerly, with only a logged warning, about 8 times slower on CPU (docs/physics.md, "Compilation"), so the step
+# allows more; a torch whose torch.compile lacks the argument keeps the global limit.
+_RECOMPILE_LIMIT = {"recompile_limit": 128} if "recompile_limit" in inspect.signature(torch.compile).parameters else {}
 REMAINING_TOLERANCE = 1e-9  # time units; below this an advance has reached its end
 # a planned step is kept while the flow speeds up by up to this fraction (the Courant number may exceed the
 # target by as much), so that the Crank-Nicolson inverses are re-formed rarely
