@@ -24,8 +24,9 @@ runs:
   - {name: maddpg-gru-paper, algo: maddpg, env: sb3_convection/RBCMarl-v0, params: {policy: CnnGruPolicy}, seeds: [0], episodes: 40}
   - {name: td3-cnn-paper, algo: td3, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: *flow_cnn},
      seeds: [0], episodes: 150}
+  # three seeds: the one stock row whose first seed beat the paper's MADDPG here
   - {name: sac-cnn-paper, algo: sac, env: sb3_convection/RBC-v0, params: {policy: CnnPolicy, policy_kwargs: *flow_cnn},
-     seeds: [0], episodes: 150}
+     seeds: [0, 1, 2], episodes: 150}
   # the small grid's best MADDPG row and strongest stock row, on the paper's grid
   - {name: maddpg-nstep5-paper, algo: maddpg, env: sb3_convection/RBCMarl-v0, params: {n_steps: 5}, seeds: [0, 1, 2],
      episodes: 150}
