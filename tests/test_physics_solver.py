@@ -158,16 +158,16 @@ def test_compiled_step_matches_eager(small_config, compile_counters):
 
 
 @pytest.mark.filterwarnings("error:torch.compile failed")
-def test_compiled_step_outlives_dynamos_global_recompile_limit(small_config, compile_counters, monkeypatch):
+def test_compiled_step_outlives_dynamos_global_recompile_limit(small_config, compile_counters):
     # every solver shares one cache of graphs per compiled method: a sweep over configurations must not pass
-    # dynamo's global limit (8 by default, 1 here), past which the step would run eagerly with no error
-    monkeypatch.setattr(torch._dynamo.config, "recompile_limit", 1)
-    for nx, ny in ((48, 32), (32, 16)):
-        config = dataclasses.replace(small_config, nx=nx, ny=ny)
-        state = perturbed_conduction_state(config)
-        solver = BoussinesqSolver(config, 1, dtype=torch.float32, state=state, compile=True)
-        solver.advance(0.2)
-        assert solver.compiled
+    # dynamo's global limit (8 by default, 1 here), past which the step would run eagerly (only a warning is logged)
+    with torch._dynamo.config.patch(recompile_limit=1):
+        for nx, ny in ((48, 32), (32, 16)):
+            config = dataclasses.replace(small_config, nx=nx, ny=ny)
+            state = perturbed_conduction_state(config)
+            solver = BoussinesqSolver(config, 1, dtype=torch.float32, state=state, compile=True)
+            solver.advance(0.2)
+            assert solver.compiled
     assert_compiled_whole(compile_counters, graphs=4)
 
 
