@@ -36,7 +36,8 @@ actions each), medians. The time ratio is that of the process's CPU time (one th
 wall time also counts the moments another process held the core (two identical configurations of one run, on
 a loaded machine, differed by 9 % in wall time and by 0.1 % in CPU time); both times are recorded. Runs at
 different times still scatter: four runs on a shared 2-core machine gave time ratios of 1.18-1.47 at B = 1 and
-1.28-1.53 at B = 8, while the step ratios do not depend on the load.
+1.28-1.53 at B = 8, two on the idle machine 1.21-1.28 and 1.44-1.45, and two beside three other processes
+1.00-1.02 and 1.12-1.23 (the load hides part of the per-step cost), while the step ratios do not depend on the load.
 """
 
 from __future__ import annotations
