@@ -22,6 +22,15 @@
   sb3_convection | tar -x -C DIR``, and the commit in ``DIR/REVISION``); its four configurations take
   their turns in the same rounds in a worker of their own, and the JSON gains its figures and the
   speed-up of this version over it;
+* the encoder floor of each configuration (``encoder_floor``): the observations that each network's
+  features extractor encodes per gradient step, counted by hooks over two steps (one with the actor's
+  update), each priced at that extractor's measured seconds per observation, forward without gradient
+  (the target networks, the burn-in and the critic's features for the actor's loss) or forward and
+  backward (the passes that the losses train), the prices measured in every round right after the
+  configuration's steps, so that they meet the same load; the median over the rounds. It is what an
+  update with these losses costs in its extractors alone, whatever else it saves, and the JSON gains
+  ``ratio_of_encoder_floors`` per algorithm: the least ``ratio_recurrent_to_feedforward`` that the same
+  losses allow at these windows and batch sizes;
 * collection: ``ConvTD3.learn`` with every step in the warm-up (no updates) on the batched VecEnv of
   ``sb3_convection/RBC-v0`` (compiled solver), seconds per environment step, and the share of it spent in
   the networks (the recurrent policy runs its actor and critic GRUs at every step).
@@ -33,6 +42,7 @@ updates and the networks of the collection on a GPU (the simulation stays where 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -50,6 +60,7 @@ from stable_baselines3.common.logger import configure
 
 import sb3_convection  # noqa: F401  (registers the environments)
 from sb3_convection.common.buffers import SequenceReplayBuffer
+from sb3_convection.common.torch_layers import CPU_CHUNK_SIZE
 from sb3_convection.conv_td3 import ConvTD3
 from sb3_convection.envs import make_convection_vec_env, make_marl_vec_env
 from sb3_convection.envs.rbc_env import action_space, observation_space
@@ -163,6 +174,7 @@ def serve(args: argparse.Namespace) -> None:
     replies = os.fdopen(os.dup(sys.stdout.fileno()), "w")
     sys.stdout = sys.stderr
     models: dict[tuple[str, str], ConvTD3] = {}
+    passes: dict[tuple[str, str], dict[tuple[str, bool], float]] = {}
     for line in sys.stdin:
         request = json.loads(line)
         key = (request["algorithm"], request["policy"])
@@ -171,14 +183,87 @@ def serve(args: argparse.Namespace) -> None:
             models[key].set_logger(configure(None, []))
             models[key].train(gradient_steps=2, batch_size=models[key].batch_size)  # warm-up
         model = models[key]
+        if key not in passes:
+            passes[key] = encoder_passes(model)
         if model.device.type == "cuda":
             torch.cuda.synchronize()
         start = time.perf_counter()
         model.train(gradient_steps=args.gradient_steps, batch_size=model.batch_size)
         if model.device.type == "cuda":
             torch.cuda.synchronize()
-        replies.write(json.dumps({"seconds_per_gradient_step": (time.perf_counter() - start) / args.gradient_steps}) + "\n")
+        seconds = (time.perf_counter() - start) / args.gradient_steps
+        replies.write(json.dumps({"seconds_per_gradient_step": seconds, **encoder_floor(model, passes[key])}) + "\n")
         replies.flush()
+
+
+ONLINE_NETWORKS = ("actor", "critic")  # their passes with gradient are trained; the targets' never are
+
+
+def encoder_passes(model: ConvTD3) -> dict[tuple[str, bool], float]:
+    """Observations each network's extractor encodes per gradient step, by whether the pass is backpropagated.
+
+    Two gradient steps (policy delay 2: one with the actor's update), counted by forward hooks. SB3's
+    critic records the gradient of its own extractor even inside ``torch.no_grad`` (``ContinuousCritic``
+    enables it unless the extractor is shared), so a target network's pass counts as a forward pass
+    whatever the grad mode.
+    """
+    counts: dict[tuple[str, bool], float] = {}
+    hooks, hooked = [], set()
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        extractor = getattr(model, name).features_extractor
+        if id(extractor) in hooked:  # a shared encoder counts once, under its first network
+            continue
+        hooked.add(id(extractor))
+
+        def count(module: torch.nn.Module, inputs: tuple, output: torch.Tensor, name: str = name) -> None:
+            key = (name, name in ONLINE_NETWORKS and torch.is_grad_enabled())
+            counts[key] = counts.get(key, 0.0) + inputs[0].shape[0] / 2
+
+        hooks.append(extractor.register_forward_hook(count))
+    try:
+        model.train(gradient_steps=2, batch_size=model.batch_size)
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return counts
+
+
+def seconds_per_observation(extractor: torch.nn.Module, device: torch.device, repeats: int = 5) -> tuple[float, float]:
+    """Median seconds per observation of ``extractor`` forward without gradient, and forward and backward.
+
+    Timed on a copy (the model's gradients stay as they are), at ``CPU_CHUNK_SIZE`` observations per call.
+    """
+    network = copy.deepcopy(extractor)
+    observations = torch.randn(CPU_CHUNK_SIZE, *network._observation_space.shape, device=device)
+    forward, backward = [], []
+    for _ in range(repeats):
+        for times, with_gradient in ((forward, False), (backward, True)):
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            with torch.set_grad_enabled(with_gradient):
+                for _ in range(3):
+                    features = network(observations)
+                    if with_gradient:
+                        network.zero_grad(set_to_none=True)
+                        features.sum().backward()
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            times.append((time.perf_counter() - start) / (3 * CPU_CHUNK_SIZE))
+    return statistics.median(forward), statistics.median(backward)
+
+
+def encoder_floor(model: ConvTD3, passes: dict[tuple[str, bool], float]) -> dict[str, Any]:
+    """Seconds per gradient step of the encoder ``passes`` (:func:`encoder_passes`) of ``model``'s update alone."""
+    costs = {name: seconds_per_observation(getattr(model, name).features_extractor, model.device) for name, _ in passes}
+    floor = sum(frames * costs[name][trained] for (name, trained), frames in passes.items())
+    return {
+        "encoder_floor_s_per_gradient_step": floor,
+        "observations_per_gradient_step": {
+            f"{name}{' (trained)' if trained else ''}": n for (name, trained), n in passes.items()
+        },
+        "seconds_per_observation": {name: {"forward": f, "forward_backward": b} for name, (f, b) in costs.items()},
+    }
 
 
 class Worker:
@@ -197,19 +282,34 @@ class Worker:
             text=True,
         )
 
-    def time_round(self, algorithm: str, policy: str) -> float:
+    def time_round(self, algorithm: str, policy: str) -> dict[str, Any]:
+        """Seconds per gradient step of one round and the configuration's encoder floor priced after it."""
         assert self.process.stdin is not None and self.process.stdout is not None
         self.process.stdin.write(json.dumps({"algorithm": algorithm, "policy": policy}) + "\n")
         self.process.stdin.flush()
         reply = self.process.stdout.readline()
         if not reply:
             raise RuntimeError(f"the benchmark worker stopped (exit status {self.process.wait()})")
-        return float(json.loads(reply)["seconds_per_gradient_step"])
+        return json.loads(reply)
 
     def close(self) -> None:
         assert self.process.stdin is not None
         self.process.stdin.close()
         self.process.wait()
+
+
+def floor_summary(replies: list[dict[str, Any]]) -> dict[str, Any]:
+    """The medians over the rounds of a configuration's encoder floor and its prices."""
+    prices = replies[0]["seconds_per_observation"]
+    return {
+        "encoder_floor_s_per_gradient_step": statistics.median(r["encoder_floor_s_per_gradient_step"] for r in replies),
+        "rounds": [reply["encoder_floor_s_per_gradient_step"] for reply in replies],
+        "observations_per_gradient_step": replies[0]["observations_per_gradient_step"],
+        "seconds_per_observation": {
+            name: {kind: statistics.median(r["seconds_per_observation"][name][kind] for r in replies) for kind in kinds}
+            for name, kinds in prices.items()
+        },
+    }
 
 
 def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -219,7 +319,7 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         versions["reference"] = args.compare_ref
     workers = {version: Worker(directory, args) for version, directory in versions.items()}
     # the reference version may predate the shared encoder: it times the paper's configurations only
-    rounds: dict[tuple[str, str, str], list[float]] = {
+    replies: dict[tuple[str, str, str], list[dict[str, Any]]] = {
         (version, algorithm, policy): []
         for version in versions
         for algorithm in ALGORITHMS
@@ -227,12 +327,21 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     }
     try:
         for _ in range(args.repeats):
-            for version, algorithm, policy in rounds:
-                rounds[version, algorithm, policy].append(workers[version].time_round(algorithm, policy))
-                print(version, algorithm, policy, f"{rounds[version, algorithm, policy][-1]:.4f} s", flush=True)
+            for version, algorithm, policy in replies:
+                reply = workers[version].time_round(algorithm, policy)
+                replies[version, algorithm, policy].append(reply)
+                print(version, algorithm, policy, f"{reply['seconds_per_gradient_step']:.4f} s", flush=True)
     finally:
         for worker in workers.values():
             worker.close()
+    rounds = {key: [reply["seconds_per_gradient_step"] for reply in values] for key, values in replies.items()}
+    floors = {key: [reply["encoder_floor_s_per_gradient_step"] for reply in values] for key, values in replies.items()}
+
+    def median_ratio(version: str, algorithm: str, figures: dict[tuple[str, str, str], list[float]]) -> float:
+        """The median over the rounds of the recurrent figure over the feed-forward one."""
+        pairs = zip(figures[version, algorithm, "CnnGruPolicy"], figures[version, algorithm, "CnnPolicy"], strict=True)
+        return statistics.median(recurrent / feedforward for recurrent, feedforward in pairs)
+
     results: dict[str, dict[str, Any]] = {}
     for version in versions:
         rows = {
@@ -241,6 +350,7 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                     "policy": policy,
                     "seconds_per_gradient_step": statistics.median(rounds[version, algorithm, policy]),
                     "rounds": rounds[version, algorithm, policy],
+                    "encoder_floor": floor_summary(replies[version, algorithm, policy]),
                 }
                 for policy in (CONFIGURATIONS[algorithm] if version == "current" else POLICIES)
             ]
@@ -268,14 +378,9 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 for algorithm in ALGORITHMS
             },
             "ratio_recurrent_to_feedforward_median_over_rounds": {
-                algorithm: statistics.median(
-                    recurrent / feedforward
-                    for recurrent, feedforward in zip(
-                        rounds[version, algorithm, "CnnGruPolicy"], rounds[version, algorithm, "CnnPolicy"], strict=True
-                    )
-                )
-                for algorithm in ALGORITHMS
+                algorithm: median_ratio(version, algorithm, rounds) for algorithm in ALGORITHMS
             },
+            "ratio_of_encoder_floors": {algorithm: median_ratio(version, algorithm, floors) for algorithm in ALGORITHMS},
         }
     return results
 
@@ -332,6 +437,28 @@ def update_table(rows: list[dict], reference: list[dict] | None) -> list[str]:
     return markdown_table(header, [*compared, *new])
 
 
+def floor_lines(rows: list[dict], algorithm: str, results: dict) -> list[str]:
+    table = markdown_table(
+        ["policy", "encoder floor, s / gradient step", "step / floor", "observations encoded per step (trained)"],
+        (
+            (
+                row["policy"],
+                f"{row['encoder_floor']['encoder_floor_s_per_gradient_step']:.4f}",
+                f"{row['seconds_per_gradient_step'] / row['encoder_floor']['encoder_floor_s_per_gradient_step']:.2f}",
+                ", ".join(f"{name} {n:g}" for name, n in row["encoder_floor"]["observations_per_gradient_step"].items()),
+            )
+            for row in rows
+        ),
+    )
+    return [
+        *table,
+        "",
+        f"Ratio of the encoder floors, CnnGruPolicy / CnnPolicy: {results['ratio_of_encoder_floors'][algorithm]:.2f}x, "
+        "median of the rounds' ratios (the least recurrent-to-feed-forward ratio that these losses allow at these "
+        "windows and batch sizes)",
+    ]
+
+
 def ratio_line(results: dict, algorithm: str) -> str:
     def ratios(figures: dict) -> str:
         return (
@@ -359,6 +486,8 @@ def markdown(results: dict) -> str:
         "",
         ratio_line(results, "ConvTD3"),
         "",
+        *floor_lines(results["updates"], "ConvTD3", results),
+        "",
         f"{SHARED_ENCODER} (one encoder for actor and critic, off by default) / CnnPolicy per gradient step: "
         f"{results['ratio_shared_encoder_to_feedforward']:.2f}x of the medians",
         "",
@@ -375,6 +504,8 @@ def markdown(results: dict) -> str:
         *update_table(results["maddpg_updates"], reference.get("maddpg_updates")),
         "",
         ratio_line(results, "MADDPG"),
+        "",
+        *floor_lines(results["maddpg_updates"], "MADDPG", results),
     ]
     return "\n".join(lines)
 
@@ -413,6 +544,7 @@ def main() -> None:
             "ratio_recurrent_to_feedforward_median_over_rounds"
         ],
         "ratio_shared_encoder_to_feedforward": updates["current"]["ratio_shared_encoder_to_feedforward"],
+        "ratio_of_encoder_floors": updates["current"]["ratio_of_encoder_floors"],
     }
     if args.compare_ref is not None:
         version_file = args.compare_ref / "REVISION"

@@ -254,9 +254,12 @@ class ConvTD3(RecurrentCollectionMixin, TD3):
                 with recorded_preactivations(self.actor, self._penalises_preactivations) as preactivations:
                     both = self.actor(torch.cat((data.observations, data.next_observations)))
                 actions, next_policy_actions = both.chunk(2)
-                loss, actor_logs = self._actor_loss(
-                    self.critic.q1_forward(data.observations, actions), actions, next_policy_actions, None, preactivations
-                )
+                # SB3's q1_forward keeps the gradient through the critic's own trunk, a backward pass whose
+                # gradients the actor's optimizer never reads and the critic's next step zeroes
+                with torch.no_grad():
+                    critic_features = self.critic.extract_features(data.observations, self.critic.features_extractor)
+                q_values = self.critic.q_networks[0](torch.cat((critic_features, actions), dim=1))
+                loss, actor_logs = self._actor_loss(q_values, actions, next_policy_actions, None, preactivations)
                 self._optimize(self.actor, loss)
             self._update_targets()
             logs.update(actor_logs)
