@@ -28,9 +28,10 @@
   (the target networks, the burn-in and the critic's features for the actor's loss) or forward and
   backward (the passes that the losses train), the prices measured in every round right after the
   configuration's steps, so that they meet the same load; the median over the rounds. It is what an
-  update with these losses costs in its extractors alone, whatever else it saves, and the JSON gains
-  ``ratio_of_encoder_floors`` per algorithm: the least ``ratio_recurrent_to_feedforward`` that the same
-  losses allow at these windows and batch sizes;
+  update with these losses costs in its extractors alone, whatever else it saves. The JSON gains
+  ``least_ratio_these_losses_allow`` per algorithm, the median over the rounds of the recurrent floor over
+  the feed-forward step: no recurrent update with the same losses, windows and batch sizes can bring
+  ``ratio_recurrent_to_feedforward`` below it unless the feed-forward step gets slower;
 * collection: ``ConvTD3.learn`` with every step in the warm-up (no updates) on the batched VecEnv of
   ``sb3_convection/RBC-v0`` (compiled solver), seconds per environment step, and the share of it spent in
   the networks (the recurrent policy runs its actor and critic GRUs at every step).
@@ -337,10 +338,10 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     rounds = {key: [reply["seconds_per_gradient_step"] for reply in values] for key, values in replies.items()}
     floors = {key: [reply["encoder_floor_s_per_gradient_step"] for reply in values] for key, values in replies.items()}
 
-    def median_ratio(version: str, algorithm: str, figures: dict[tuple[str, str, str], list[float]]) -> float:
-        """The median over the rounds of the recurrent figure over the feed-forward one."""
-        pairs = zip(figures[version, algorithm, "CnnGruPolicy"], figures[version, algorithm, "CnnPolicy"], strict=True)
-        return statistics.median(recurrent / feedforward for recurrent, feedforward in pairs)
+    def median_ratio(version: str, algorithm: str, recurrent: dict, feedforward: dict) -> float:
+        """The median over the rounds of a recurrent figure over a feed-forward one."""
+        pairs = zip(recurrent[version, algorithm, "CnnGruPolicy"], feedforward[version, algorithm, "CnnPolicy"], strict=True)
+        return statistics.median(numerator / denominator for numerator, denominator in pairs)
 
     results: dict[str, dict[str, Any]] = {}
     for version in versions:
@@ -378,9 +379,12 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 for algorithm in ALGORITHMS
             },
             "ratio_recurrent_to_feedforward_median_over_rounds": {
-                algorithm: median_ratio(version, algorithm, rounds) for algorithm in ALGORITHMS
+                algorithm: median_ratio(version, algorithm, rounds, rounds) for algorithm in ALGORITHMS
             },
-            "ratio_of_encoder_floors": {algorithm: median_ratio(version, algorithm, floors) for algorithm in ALGORITHMS},
+            # a recurrent step costs at least its encoder floor; the feed-forward step is what it is
+            "least_ratio_these_losses_allow": {
+                algorithm: median_ratio(version, algorithm, floors, rounds) for algorithm in ALGORITHMS
+            },
         }
     return results
 
@@ -453,9 +457,9 @@ def floor_lines(rows: list[dict], algorithm: str, results: dict) -> list[str]:
     return [
         *table,
         "",
-        f"Ratio of the encoder floors, CnnGruPolicy / CnnPolicy: {results['ratio_of_encoder_floors'][algorithm]:.2f}x, "
-        "median of the rounds' ratios (the least recurrent-to-feed-forward ratio that these losses allow at these "
-        "windows and batch sizes)",
+        "CnnGruPolicy's encoder floor / CnnPolicy's step, the least CnnGruPolicy / CnnPolicy ratio that these losses "
+        f"allow at these windows and batch sizes: {results['least_ratio_these_losses_allow'][algorithm]:.2f}x, "
+        "median of the rounds' ratios",
     ]
 
 
@@ -544,7 +548,7 @@ def main() -> None:
             "ratio_recurrent_to_feedforward_median_over_rounds"
         ],
         "ratio_shared_encoder_to_feedforward": updates["current"]["ratio_shared_encoder_to_feedforward"],
-        "ratio_of_encoder_floors": updates["current"]["ratio_of_encoder_floors"],
+        "least_ratio_these_losses_allow": updates["current"]["least_ratio_these_losses_allow"],
     }
     if args.compare_ref is not None:
         version_file = args.compare_ref / "REVISION"
