@@ -256,7 +256,8 @@ def seconds_per_observation(extractor: torch.nn.Module, device: torch.device, re
 
 def encoder_floor(model: ConvTD3, passes: dict[tuple[str, bool], float]) -> dict[str, Any]:
     """Seconds per gradient step of the encoder ``passes`` (:func:`encoder_passes`) of ``model``'s update alone."""
-    costs = {name: seconds_per_observation(getattr(model, name).features_extractor, model.device) for name, _ in passes}
+    networks = {name for name, _ in passes}  # each priced once, whether or not its passes are trained
+    costs = {name: seconds_per_observation(getattr(model, name).features_extractor, model.device) for name in networks}
     floor = sum(frames * costs[name][trained] for (name, trained), frames in passes.items())
     return {
         "encoder_floor_s_per_gradient_step": floor,
