@@ -303,9 +303,10 @@ class Worker:
 def floor_summary(replies: list[dict[str, Any]]) -> dict[str, Any]:
     """The medians over the rounds of a configuration's encoder floor and its prices."""
     prices = replies[0]["seconds_per_observation"]
+    floors = [reply["encoder_floor_s_per_gradient_step"] for reply in replies]
     return {
-        "encoder_floor_s_per_gradient_step": statistics.median(r["encoder_floor_s_per_gradient_step"] for r in replies),
-        "rounds": [reply["encoder_floor_s_per_gradient_step"] for reply in replies],
+        "encoder_floor_s_per_gradient_step": statistics.median(floors),
+        "rounds": floors,
         "observations_per_gradient_step": replies[0]["observations_per_gradient_step"],
         "seconds_per_observation": {
             name: {kind: statistics.median(r["seconds_per_observation"][name][kind] for r in replies) for kind in kinds}
@@ -337,7 +338,8 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         for worker in workers.values():
             worker.close()
     rounds = {key: [reply["seconds_per_gradient_step"] for reply in values] for key, values in replies.items()}
-    floors = {key: [reply["encoder_floor_s_per_gradient_step"] for reply in values] for key, values in replies.items()}
+    floor_summaries = {key: floor_summary(values) for key, values in replies.items()}
+    floors = {key: summary["rounds"] for key, summary in floor_summaries.items()}
 
     def median_ratio(version: str, algorithm: str, recurrent: dict, feedforward: dict) -> float:
         """The median over the rounds of a recurrent figure over a feed-forward one."""
@@ -352,7 +354,7 @@ def time_all_updates(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                     "policy": policy,
                     "seconds_per_gradient_step": statistics.median(rounds[version, algorithm, policy]),
                     "rounds": rounds[version, algorithm, policy],
-                    "encoder_floor": floor_summary(replies[version, algorithm, policy]),
+                    "encoder_floor": floor_summaries[version, algorithm, policy],
                 }
                 for policy in (CONFIGURATIONS[algorithm] if version == "current" else POLICIES)
             ]
