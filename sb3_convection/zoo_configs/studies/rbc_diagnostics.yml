@@ -65,7 +65,7 @@ runs:
   # target-network time, which more updates per flow step shorten in episodes (in updates, 60 episodes here
   # are 120 of the paper's configuration)
   - {name: utd2, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
-     params: {<<: *decay100, gradient_steps: 2}, seeds: [0, 1], episodes: 60}
+     params: {<<: *decay100, gradient_steps: 2}, seeds: [0, 1, 2], episodes: 60}
   # ConvTD3 (rbc_cpu's conv_td3-cnn-small: 2.306, 2.350, 2.507) against stock TD3 with the same trunk (2.202 x 3):
   # the two differ by the auxiliary action losses and the gradient clipping; each is taken away in turn
   - {name: conv_td3-noaux, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
