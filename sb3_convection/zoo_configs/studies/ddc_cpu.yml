@@ -21,5 +21,10 @@ runs:
   # the loss on the actor's values before its tanh (not the paper's) keeps it off the saturation
   - {name: maddpg-cnn-preact, algo: maddpg, env: sb3_convection/DDCMarl-v0,
      params: {policy: CnnPolicy, preactivation_coef: 0.05}, seeds: [0, 1, 2], episodes: 8}
+  # the evaluations' Nu rose with their actions' amplitude (applied a_rms 0.33 and 0.40 gave the two highest, 12.46
+  # and 12.47 over the episode) while the energy loss pulls the actions to zero: the same without it (the loss before
+  # the tanh stays, against saturation)
+  - {name: maddpg-cnn-preact-noenergy, algo: maddpg, env: sb3_convection/DDCMarl-v0,
+     params: {policy: CnnPolicy, preactivation_coef: 0.05, energy_coef: 0.0}, seeds: [0, 1, 2], episodes: 8}
   - {name: zero, controller: zero, env: sb3_convection/DDC-v0}
   - {name: pd, controller: pd, env: sb3_convection/DDC-v0}
