@@ -66,6 +66,11 @@ runs:
   # are 120 of the paper's configuration)
   - {name: utd2, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *decay100, gradient_steps: 2}, seeds: [0, 1, 2], episodes: 60}
+  # three times the exploration noise (0.3 decaying to 0.01 over 100 episodes): the rolls merge after a large
+  # perturbation, which the paper's 0.1 rarely gives, and the one stock row that leads on the paper's grid (SAC)
+  # explores by its entropy instead
+  - {name: noise0.3, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
+     params: {<<: *decay100, noise_std: 0.3}, seeds: [0, 1, 2], episodes: 60}
   # ConvTD3 (rbc_cpu's conv_td3-cnn-small: 2.306, 2.350, 2.507) against stock TD3 with the same trunk (2.202 x 3):
   # the two differ by the auxiliary action losses and the gradient clipping; each is taken away in turn
   - {name: conv_td3-noaux, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
