@@ -1,7 +1,8 @@
 # The paper's salt-finger case (section 7) on a 2-core CPU, sized to finish in about two hours on one core:
 # MADDPG on DDCMarl-v0 (128 x 512, 8 wall segments, maximise Nu) with its shipped config section but the
 # feed-forward CnnPolicy, three seeds of 8 episodes each (1,600 actions: the first 2 of random actions, then 6
-# learning), with and without a pre-activation loss, one trial per core: about twelve hours of one core in all.
+# learning), with and without a pre-activation loss and without the energy loss, one trial per core: about
+# eighteen hours of one core in all.
 # The paper's GRU actor does not fit: a gradient step takes 4.9 s with it against 0.46 s with CnnPolicy
 # (one thread, the other core busy), and the replay buffer (0.7 MB per flow step) is too large to keep beside
 # the committed results, so a trial must finish on the machine that starts it. With a trial on each core a
