@@ -13,12 +13,14 @@ costs Nu while the forcing lasts before the two rolls lower it; the last column 
 have to be held at from the end of the forcing on for its value to equal PD's.
 
     python benchmarks/coalescence.py [--nx 48 --ny 32] [--force 30 60] [--actions 200] [--gamma 0.99]
-                                     [--save-state PATH] [--save-starts PATH]
+                                     [--save-state PATH] [--save-starts PATH] [--save-route PATH]
 
 ``--save-state`` writes the final two-roll state of the longest forcing followed by zero actuation, a flow
 state file that the environments' ``baseline`` keyword starts episodes from. ``--save-starts`` writes the
 uncontrolled four-roll state and that two-roll state in one file: a baseline whose episodes start from
-either, drawn at random.
+either, drawn at random. ``--save-route`` writes the states along that route: the uncontrolled state, the
+states after every 10 actions of the longest forcing and the final two-roll state, for episodes that start
+anywhere on the way from four rolls to two.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ parser.add_argument("--actions", type=int, default=200, help="actions per episod
 parser.add_argument("--gamma", type=float, default=0.99, help="discount of the returns")
 parser.add_argument("--save-state", type=Path, help="where to write the final state of the longest forcing, then zero")
 parser.add_argument("--save-starts", type=Path, help="where to write the uncontrolled state and that two-roll state")
+parser.add_argument("--save-route", type=Path, help="where to write the states along the longest forcing, then its end")
 parser.add_argument("--threads", type=int, default=1)
 args = parser.parse_args()
 torch.set_num_threads(args.threads)
@@ -65,6 +68,9 @@ env = make_convection_vec_env(
     "sb3_convection/RBC-v0", len(CASES), seed=0, nx=args.nx, ny=args.ny, episode_length=args.actions + 1, compile=True
 )
 observations = env.reset()
+two_rolls = [name for name, _, _ in CASES].index(f"forced {max(args.force)}, then zero")
+ROUTE_INTERVAL = 10  # actions of forcing between two saved states of the route
+route = [env.batch.baseline]
 nusselt = np.zeros((args.actions, len(CASES)))
 rewards = np.zeros((args.actions, len(CASES)))
 rolls = np.zeros((args.actions, len(CASES)), dtype=int)
@@ -77,6 +83,8 @@ for step in range(args.actions):
     observations, rewards[step], _, infos = env.step(np.stack(actions))
     nusselt[step] = [info["nusselt"] for info in infos]
     rolls[step] = [info["rolls"] for info in infos]
+    if (step + 1) % ROUTE_INTERVAL == 0 and step + 1 <= max(args.force):
+        route.append(env.batch.flow_state(two_rolls))
 seconds = time.perf_counter() - start
 late = max(1, round(0.2 * args.actions))
 discounts = args.gamma ** np.arange(args.actions)
@@ -151,7 +159,6 @@ title = (
     f"forcing at the cap, then another controller; {args.actions} actions in all, one thread"
 )
 save_results(Path(__file__).parent / "results" / f"coalescence_{args.nx}x{args.ny}.json", results, f"# {title}\n\n{table}")
-two_rolls = [name for name, _, _ in CASES].index(f"forced {max(args.force)}, then zero")
 if args.save_state is not None:
     args.save_state.parent.mkdir(parents=True, exist_ok=True)
     env.batch.flow_state(two_rolls).save(args.save_state, env.config)
@@ -162,3 +169,9 @@ if args.save_starts is not None:
     starts = FlowState.concatenate([state.to("cpu", torch.float64) for state in pair])
     starts.save(args.save_starts, env.config)
     print(f"the uncontrolled state and the final state of '{CASES[two_rolls][0]}' are in {args.save_starts}")
+if args.save_route is not None:
+    args.save_route.parent.mkdir(parents=True, exist_ok=True)
+    route.append(env.batch.flow_state(two_rolls))
+    FlowState.concatenate([state.to("cpu", torch.float64) for state in route]).save(args.save_route, env.config)
+    along = f"'{CASES[two_rolls][0]}' (every {ROUTE_INTERVAL} forced actions, then its end)"
+    print(f"{len(route)} states along {along} are in {args.save_route}")

@@ -53,6 +53,22 @@ def test_open_loop_controllers():
     assert np.allclose(pattern[:5], pattern[5:])  # two periods along the wall
 
 
+def test_travelling_pattern_moves_one_segment_per_step_and_restarts_with_the_episode():
+    # 8 segments, one wavelength per 12 time units of 1.5 per step: the pattern moves one segment per step
+    controller = SinusoidalController(8, wavenumber=1, amplitude=0.75, period=12.0, action_duration=1.5)
+    first, state = controller.predict(None, state=None, episode_start=np.ones(1, dtype=bool))
+    assert np.allclose(first, SinusoidalController(8, wavenumber=1, amplitude=0.75).predict(None)[0])
+    action = first
+    for step in range(1, 9):
+        action, state = controller.predict(None, state=state, episode_start=np.zeros(1, dtype=bool))
+        assert np.allclose(action, np.roll(first, step), atol=1e-6)
+    assert np.allclose(action, first, atol=1e-6)  # a whole period later
+    restarted, state = controller.predict(None, state=state, episode_start=np.ones(1, dtype=bool))
+    assert np.allclose(restarted, first) and state == 1
+    with pytest.raises(ValueError, match="period"):
+        SinusoidalController(8, period=0.0)
+
+
 def test_recurrent_state_is_carried_and_reset_at_episode_starts():
     class CountingPolicy:
         def __init__(self) -> None:

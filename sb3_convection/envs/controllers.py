@@ -62,22 +62,47 @@ class RandomController:
 
 
 class SinusoidalController:
-    """A fixed pattern ``a_j = amplitude sin(2 pi k (j + 1/2) / N + phase)``, held for the whole episode.
+    """A pattern ``a_j = amplitude sin(2 pi k (j + 1/2) / N + phase - 2 pi t / period)``: standing or travelling.
+
+    With no ``period`` the pattern is held for the whole episode; with one it travels along the wall
+    towards increasing ``x``, one wavelength per ``period`` time units (``t`` counts the episode's actions
+    times ``action_duration``).
 
     :param n_segments: actions per step.
     :param wavenumber: periods ``k`` along the wall (2 for a pattern commensurate with 4 rolls).
     :param amplitude: of the pattern (the cap of 0.75 applies afterwards).
     :param phase: in radians.
+    :param period: time units per wavelength of travel; ``None`` for a standing pattern.
+    :param action_duration: time units per step.
     """
 
-    def __init__(self, n_segments: int, wavenumber: int = 2, amplitude: float = 0.75, phase: float = 0.0) -> None:
-        centres = (np.arange(n_segments) + 0.5) / n_segments
-        self.action = (amplitude * np.sin(2 * math.pi * wavenumber * centres + phase)).astype(np.float32)
+    def __init__(
+        self,
+        n_segments: int,
+        wavenumber: int = 2,
+        amplitude: float = 0.75,
+        phase: float = 0.0,
+        period: float | None = None,
+        action_duration: float = 1.5,
+    ) -> None:
+        if period is not None and period <= 0:
+            raise ValueError(f"period must be positive, got {period}")
+        self.centres = (np.arange(n_segments) + 0.5) / n_segments
+        self.wavenumber = wavenumber
+        self.amplitude = amplitude
+        self.phase = phase
+        self.period = period
+        self.action_duration = action_duration
 
     def predict(
-        self, observation: np.ndarray, state: Any = None, episode_start: Any = None, deterministic: bool = True
-    ) -> tuple[np.ndarray, Any]:
-        return self.action.copy(), state
+        self, observation: np.ndarray, state: int | None = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, int]:
+        """``state`` is the number of steps taken in the episode (``None`` or an episode start resets it)."""
+        starting = state is None or (episode_start is not None and bool(np.asarray(episode_start).any()))
+        step = 0 if starting else int(state)
+        travel = 0.0 if self.period is None else 2 * math.pi * step * self.action_duration / self.period
+        pattern = self.amplitude * np.sin(2 * math.pi * self.wavenumber * self.centres + self.phase - travel)
+        return pattern.astype(np.float32), step + 1
 
 
 class PDController:

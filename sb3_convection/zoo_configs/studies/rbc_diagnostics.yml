@@ -71,6 +71,14 @@ runs:
   # explores by its entropy instead
   - {name: noise0.3, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0, env_kwargs: *small_env,
      params: {<<: *decay100, noise_std: 0.3}, seeds: [0, 1, 2], episodes: 60}
+  # episodes start anywhere along the forced route from four rolls to two, drawn at random (python
+  # benchmarks/coalescence.py --nx 48 --ny 32 --save-route benchmarks/results/states/coalescence_route_48x32.pt:
+  # the four-roll state, the states after 10, 20, ..., 60 actions of one wavelength at the cap, whose rolls count
+  # 4, 4, 4, 4, 2, 2, and the final two-roll state), evaluated from four rolls: mixed-starts taught the learner to
+  # hold two rolls but not the way there; here it meets every stage of that way
+  - {name: route-starts, algo: maddpg, env: sb3_convection/RBCMarlSmall-v0,
+     env_kwargs: {<<: *small_env, baseline: benchmarks/results/states/coalescence_route_48x32.pt}, params: *decay100,
+     evaluation: {env_kwargs: {baseline: null}}, seeds: [0, 1, 2], episodes: 60}
   # ConvTD3 (rbc_cpu's conv_td3-cnn-small: 2.306, 2.350, 2.507) against stock TD3 with the same trunk (2.202 x 3):
   # the two differ by the auxiliary action losses and the gradient clipping; each is taken away in turn
   - {name: conv_td3-noaux, algo: conv_td3, env: sb3_convection/RBCSmall-v0, env_kwargs: *small_env,
