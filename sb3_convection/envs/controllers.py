@@ -29,6 +29,11 @@ class Predictor(Protocol):
     ) -> tuple[np.ndarray, Any]: ...
 
 
+def _starts_episode(state: Any, episode_start: Any) -> bool:
+    """Whether a controller's ``predict`` begins an episode: no state yet, or SB3's ``episode_start`` flag."""
+    return state is None or (episode_start is not None and bool(np.asarray(episode_start).any()))
+
+
 class ZeroController:
     """No actuation: the uncontrolled flow.
 
@@ -98,7 +103,7 @@ class SinusoidalController:
         self, observation: np.ndarray, state: int | None = None, episode_start: Any = None, deterministic: bool = True
     ) -> tuple[np.ndarray, int]:
         """``state`` is the number of steps taken in the episode (``None`` or an episode start resets it)."""
-        starting = state is None or (episode_start is not None and bool(np.asarray(episode_start).any()))
+        starting = _starts_episode(state, episode_start)
         step = 0 if starting else int(state)
         travel = 0.0 if self.period is None else 2 * math.pi * step * self.action_duration / self.period
         pattern = self.amplitude * np.sin(2 * math.pi * self.wavenumber * self.centres + self.phase - travel)
@@ -152,7 +157,7 @@ class PDController:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``state`` is the previous step's sensed anomaly (``None`` or an episode start resets it)."""
         anomaly = self.sensed_anomaly(observation)
-        starting = state is None or (episode_start is not None and bool(np.asarray(episode_start).any()))
+        starting = _starts_episode(state, episode_start)
         rate = np.zeros_like(anomaly) if starting else (anomaly - state) / self.action_duration
         action = -(self.proportional_gain * anomaly + self.derivative_gain * rate)
         return np.clip(action, -1.0, 1.0).astype(np.float32), anomaly
