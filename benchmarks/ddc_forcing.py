@@ -6,22 +6,25 @@ measures the open-loop reference a learner must beat: deterministic episodes of 
 (128 x 512, 200 actions of 1.5 time units, from the shipped baseline, as the studies evaluate) under
 
 * no actuation and the PD controller with its default gains (the ``pd`` row of the ``ddc_cpu`` study), for
-  reference;
+  reference, and with the opposite gain (a warmer wall below warm fluid: feedback that strengthens the plumes);
 * uniform random actions (two seeds), as the learners' first episodes;
 * one- and two-wavelength patterns at the amplitude cap (0.75), standing and travelling along the wall with
-  periods of 15 and 60 time units (10 and 40 actions per wavelength).
+  periods of 15 and 60 time units (10 and 40 actions per wavelength), and the standing one-wavelength
+  pattern at 0.4.
 
 For each case: Nu (on the config's height unit) and the salinity readings over the episode's last 90 % (the
 paper's window, as ``evaluate_controller`` reports them), the salinity variance's half-life, and the
 applied actions' smoothness metrics (after the zero mean and the cap). Writes
-``benchmarks/results/ddc_forcing.json`` and ``.md``.
+``benchmarks/results/ddc_forcing.json`` and ``.md``; with ``--update`` the cases run replace those of the same
+name in an existing output and the others are kept (an episode at 128 x 512 takes about nine minutes here).
 
-    python benchmarks/ddc_forcing.py [--cases NAME ...] [--nx 128 --ny 512] [--episode-length 200] [--threads 1]
+    python benchmarks/ddc_forcing.py [--cases NAME ...] [--update] [--nx 128 --ny 512] [--episode-length 200]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import time
 from pathlib import Path
@@ -47,9 +50,12 @@ CAP = DEFAULT_AMPLITUDE_CAP
 CASES = {
     "zero": ZeroController(N),
     "pd": PDController(N),
+    "pd, gain -8": PDController(N, proportional_gain=-8.0),
     "random, seed 0": RandomController(N, seed=0),
     "random, seed 1": RandomController(N, seed=1),
     "k=1 standing": SinusoidalController(N, wavenumber=1, amplitude=CAP),
+    "k=1 standing at 0.4": SinusoidalController(N, wavenumber=1, amplitude=0.4),
+    "k=2 standing": SinusoidalController(N, wavenumber=2, amplitude=CAP),
     "k=1 travelling, period 15": SinusoidalController(N, wavenumber=1, amplitude=CAP, period=15.0),
     "k=1 travelling, period 60": SinusoidalController(N, wavenumber=1, amplitude=CAP, period=60.0),
     "k=2 travelling, period 15": SinusoidalController(N, wavenumber=2, amplitude=CAP, period=15.0),
@@ -61,6 +67,7 @@ parser.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASE
 parser.add_argument("--nx", type=int, default=None, help="default: the environment's (128)")
 parser.add_argument("--ny", type=int, default=None, help="default: the environment's (512)")
 parser.add_argument("--episode-length", type=int, default=200, help="actions per episode")
+parser.add_argument("--update", action="store_true", help="keep the other cases of an existing output")
 parser.add_argument("--threads", type=int, default=1)
 parser.add_argument("--output", type=Path, default=Path(__file__).parent / "results" / "ddc_forcing.json")
 args = parser.parse_args()
@@ -68,6 +75,13 @@ torch.set_num_threads(args.threads)
 
 grid = {key: value for key, value in (("nx", args.nx), ("ny", args.ny)) if value is not None}
 env = gym.make("sb3_convection/DDC-v0", episode_length=args.episode_length, **grid)
+config = env.unwrapped.config
+previous_rows = []
+if args.update and args.output.exists():
+    previous = json.loads(args.output.read_text())
+    if (previous["grid"], previous["episode_length"]) != (f"{config.nx}x{config.ny}", args.episode_length):
+        raise ValueError(f"{args.output} holds another grid or episode length: run without --update or name another --output")
+    previous_rows = previous["rows"]
 rows = []
 for name in args.cases:
     start = time.perf_counter()
@@ -91,6 +105,10 @@ for name in args.cases:
     )
     print(f"{name}: Nu {rows[-1]['late90_nusselt']:.2f} over the last 90 %, {seconds:.0f} s", flush=True)
 
+if previous_rows:
+    run = {row["case"]: row for row in rows}
+    kept = {row["case"]: row for row in previous_rows if row["case"] not in run}
+    rows = [case_rows[name] for name in CASES for case_rows in (run, kept) if name in case_rows]
 reference = next((row for row in rows if row["case"] == "zero"), None)
 header = [
     "case",
@@ -135,7 +153,6 @@ cells = [
     ]
     for row in rows
 ]
-config = env.unwrapped.config
 results = {
     "benchmark": "ddc_forcing",
     "grid": f"{config.nx}x{config.ny}",
