@@ -43,7 +43,7 @@ from sb3_convection.envs import (
     evaluate_controller,
 )
 from sb3_convection.envs.actuation import DEFAULT_AMPLITUDE_CAP, constrain_actions
-from sb3_convection.experiments.episodes import actuation_smoothness, late_mean
+from sb3_convection.experiments.episodes import episode_summary
 
 N = 8
 CAP = DEFAULT_AMPLITUDE_CAP
@@ -88,17 +88,15 @@ for name in args.cases:
     episode = evaluate_controller(env, CASES[name], seed=0)["episodes"][0]
     seconds = time.perf_counter() - start
     statistics = episode["salinity_statistics"]
-    applied = constrain_actions(torch.as_tensor(np.asarray(episode["actions"])), CAP).numpy()
+    applied = constrain_actions(torch.as_tensor(np.asarray(episode["actions"])), env.unwrapped.task.amplitude_cap).numpy()
     rows.append(
         {
             "case": name,
-            "nu_avg": episode["mean_nusselt"],
-            "nu_late": late_mean(np.asarray(episode["nusselt"])),
+            **episode_summary(episode["nusselt"], applied),
             **{f"late90_{key}": value for key, value in statistics["mean"].items()},
             **{f"late90_{key}_std": value for key, value in statistics["std"].items()},
             "initial_salinity_variance": statistics["initial"]["salinity_variance"],
             "half_life": statistics["half_life"],
-            **actuation_smoothness(applied),
             "diverged": episode["diverged"],
             "seconds": seconds,
         }
