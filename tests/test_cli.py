@@ -199,12 +199,14 @@ def config_sections() -> list[tuple[str, str]]:
     return [(path.stem, env_id) for path in sorted(CONFIGS.glob("*.yml")) for env_id in yaml.safe_load(path.read_text())]
 
 
-def test_every_config_is_an_algorithm_with_both_environments():
+def test_every_config_is_an_algorithm_with_its_environments():
     names = sorted(path.stem for path in CONFIGS.glob("*.yml"))
     assert names == ["conv_td3", "maddpg", "ppo", "recurrent_ppo", "sac", "td3"]
     for name in names:
         assert name in config.ALGORITHMS
         env_ids = sorted(env_factory.MULTI_AGENT_ENVS) if name == "maddpg" else sorted(ENV_IDS)
+        if name == "td3":  # stock TD3 is also the single-agent baseline of the double-diffusive task
+            env_ids = sorted((*ENV_IDS, "sb3_convection/DDC-v0", "sb3_convection/DDCSmall-v0"))
         assert sorted(yaml.safe_load((CONFIGS / f"{name}.yml").read_text())) == env_ids
 
 

@@ -39,3 +39,43 @@ sb3_convection/RBCSmall-v0:
   noise_std: 0.1
   noise_std_final: 0.01
   noise_decay_episodes: 30
+
+# The double-diffusive task of the paper's section 7 (8 wall segments, Nu maximised) for one agent that sees the
+# whole cavity, so that it can hold a pattern tied to the wall's positions, as stock TD3's fixed profiles on
+# RBC-v0. One flow: at 128 x 512 a batch of flows costs as much per flow as one (benchmarks/results/ddc_speed.md).
+sb3_convection/DDC-v0:
+  n_timesteps: 7200              # ours: 36 episodes x 200 actions, as DDCMarl-v0's
+  policy: 'MlpPolicy'
+  policy_kwargs: "dict(net_arch=[256, 256])"  # ours: actor and critics on the 5x128x32 = 20480 inputs
+  n_envs: 1
+  learning_rate: !!float 1e-3
+  batch_size: 64
+  tau: 0.005
+  gamma: 0.99
+  buffer_size: 7200              # ours: the whole run (about 1.2 GB)
+  learning_starts: 400           # ours: 2 episodes of uniform random actions, as DDCMarl-v0's
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'decaying-normal'  # Table 1's schedule, as on RBC-v0
+  noise_std: 0.1
+  noise_std_final: 0.01
+  noise_decay_episodes: 100
+
+# 32x128 grid, 50 actions per episode: for tests and demos
+sb3_convection/DDCSmall-v0:
+  n_timesteps: 5000              # 100 episodes
+  policy: 'MlpPolicy'
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  n_envs: 1
+  learning_rate: !!float 1e-3
+  batch_size: 64
+  tau: 0.005
+  gamma: 0.99
+  buffer_size: 5000
+  learning_starts: 200
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'decaying-normal'
+  noise_std: 0.1
+  noise_std_final: 0.01
+  noise_decay_episodes: 30
