@@ -29,7 +29,8 @@ runs:
      params: {policy: CnnPolicy, preactivation_coef: 0.05, energy_coef: 0.0}, seeds: [0, 1, 2], episodes: 8}
   # the MADDPG actor sees only its patch of a periodic flow, with no position, while a fixed one-wavelength pattern
   # at the cap raises Nu by 27 % (benchmarks/results/ddc_forcing.md): stock TD3, one agent on the whole cavity, can
-  # tie a pattern to the wall. Its updates are cheap (an MLP), so a trial is its simulation: 1.4 hours here
+  # tie a pattern to the wall. Its updates are cheap (an MLP), so a trial is its simulation: 1.4 hours here alone,
+  # 1.7-1.9 beside another trial
   - {name: td3-mlp, algo: td3, env: sb3_convection/DDC-v0, seeds: [0, 1, 2], episodes: 8}
   - {name: zero, controller: zero, env: sb3_convection/DDC-v0}
   - {name: pd, controller: pd, env: sb3_convection/DDC-v0}
