@@ -237,6 +237,37 @@ def study_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "sb3_convection.study", *args]
 
 
+@pytest.mark.slow
+def test_a_study_killed_before_ray_records_its_trials_resumes_them(tmp_path):
+    # Ray keeps no copy of the Tuner's param_space: a resume from an experiment that holds no trial yet must
+    # be given the study's grid, or Ray generates the trial from an empty config
+    pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
+    trial_run = td3_run(episodes=8, env_kwargs={**QUICK_ENV, "episode_length": 6})
+    path = write_study(tmp_path / "study.yml", [trial_run], checkpoint_every=4)
+    trial = Study.load(path).trials()[0]
+    output = tmp_path / "killed"
+    process = subprocess.Popen(
+        study_command("run", str(path), "--output", str(output)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    tuner_state = output / "ray" / "tiny" / "tuner.pkl"
+    deadline = time.monotonic() + 120
+    while not tuner_state.is_file() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert tuner_state.is_file() and not (trial_folder(output, trial) / "episodes.csv").is_file()
+
+    result = subprocess.run(
+        study_command("run", str(path), "--output", str(output), "--resume"), capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert len(read_episodes(trial_folder(output, trial) / "episodes.csv")) == 8
+    assert (trial_folder(output, trial) / "evaluation.json").is_file()
+
+
 def test_a_study_killed_with_sigkill_resumes_on_ray_to_the_uninterrupted_result(tmp_path, monkeypatch):
     pytest.importorskip("ray", reason="ray[tune] is the optional extra 'study'")
     # the trial starts from a state file named relative to the directory the study is run from

@@ -739,16 +739,30 @@ def run_study(
     key = ",".join(sorted(only or [])) + "/" + ",".join(map(str, sorted(seeds or [])))
     name = study.name if not (only or seeds) else f"{study.name}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     experiment = storage / name
+    # Ray keeps no copy of a Tuner's param_space: a driver killed before Ray's first snapshot of its trials would
+    # restore a search that generates them from an empty config. The grid goes beside the experiment, as first
+    # started, since the restored search continues it by position.
+    grid_file = storage / f"{name}.trials.json"
     if resume and tune.Tuner.can_restore(str(experiment)):
-        tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, resume_errored=True)
+        grid = json.loads(grid_file.read_text()) if grid_file.is_file() else None
+        tuner = tune.Tuner.restore(
+            str(experiment),
+            trainable,
+            resume_unfinished=True,
+            resume_errored=True,
+            param_space=None if grid is None else {"trial": tune.grid_search(grid)},
+        )
     else:
+        grid = [trial.to_dict() for trial in pending]
+        storage.mkdir(parents=True, exist_ok=True)
+        write_text_atomically(grid_file, json.dumps(grid))
         reporter = tune.CLIReporter(
             metric_columns=["episode", "nu_avg", "nu_late", "eval_nu_late"],
             parameter_columns={"trial/run/name": "run", "trial/seed": "seed"},
         )
         tuner = tune.Tuner(
             trainable,
-            param_space={"trial": tune.grid_search([trial.to_dict() for trial in pending])},
+            param_space={"trial": tune.grid_search(grid)},
             tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent, trial_dirname_creator=_trial_dirname),
             run_config=tune.RunConfig(
                 name=name,
