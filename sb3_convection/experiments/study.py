@@ -744,7 +744,7 @@ def run_study(
     # started, since the restored search continues it by position.
     grid_file = storage / f"{name}.trials.json"
     if resume and tune.Tuner.can_restore(str(experiment)):
-        grid = json.loads(grid_file.read_text()) if grid_file.is_file() else None
+        grid = json.loads(grid_file.read_text())["trials"] if grid_file.is_file() else None
         tuner = tune.Tuner.restore(
             str(experiment),
             trainable,
@@ -755,7 +755,7 @@ def run_study(
     else:
         grid = [trial.to_dict() for trial in pending]
         storage.mkdir(parents=True, exist_ok=True)
-        write_text_atomically(grid_file, json.dumps(grid))
+        _write_json(grid_file, {"trials": grid})
         reporter = tune.CLIReporter(
             metric_columns=["episode", "nu_avg", "nu_late", "eval_nu_late"],
             parameter_columns={"trial/run/name": "run", "trial/seed": "seed"},
